@@ -76,7 +76,8 @@ fn main() -> anyhow::Result<()> {
         }
         std::mem::swap(&mut obs, &mut next_obs);
 
-        if t > spec.random_steps {
+        // Algorithm 1 updates at every t, the random phase included, once R holds a batch.
+        if t > spec.learning_starts && replay.len() >= spec.batch_size {
             // Sample a batch B from R.
             let batch = replay.sample(spec.batch_size, &mut sample_rng);
             // a' = a~ + clip(eta), a~ ~ pi_theta'(.|s');

@@ -142,8 +142,15 @@ pub struct Spec {
     /// D: actor, alpha and Polyak updates once every D critic updates.
     pub policy_delay: usize,
     pub buffer_size: usize,
-    /// Uniformly random actions for the first this many environment steps.
+    /// Uniformly random actions for the first this many environment steps (Sec. 8:
+    /// "purely on an exploratory policy for the first 10,000 time steps").
     pub random_steps: usize,
+    /// No update before this many environment steps (SB3's `learning_starts`); updates
+    /// also wait for one full batch. Algorithm 1 samples a batch and updates at every
+    /// `t`, random phase included, so the presets use 0; TD3's reference code instead
+    /// waits for the end of the random phase (`--learning-starts 10000`). Errata E17.
+    #[serde(default)]
+    pub learning_starts: usize,
     /// Target policy smoothing: std of the noise on a', as a fraction of the action
     /// half-range (0 = none).
     pub policy_noise: f64,
@@ -185,6 +192,7 @@ impl Spec {
             policy_delay: 2,
             buffer_size: 1_000_000,
             random_steps: 10_000,
+            learning_starts: 0,
             policy_noise: 0.2,
             noise_clip: 0.5,
             exploration_noise: 0.1,

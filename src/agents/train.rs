@@ -456,7 +456,8 @@ impl Trainer {
         writeln!(f, "{row}").map_err(io_err(&p))
     }
 
-    /// One environment step and, past the random phase, one update.
+    /// One environment step and, from `learning_starts` on and once a batch fits, one
+    /// update.
     fn step_once(&mut self) -> Result<(), TrainError> {
         let step = self.step + 1;
         let spec = self.env.spec().clone();
@@ -491,7 +492,7 @@ impl Trainer {
         self.obs = next;
         self.step = step;
 
-        if step > self.cfg.spec.random_steps && self.replay.len() >= self.cfg.spec.batch_size {
+        if step > self.cfg.spec.learning_starts && self.replay.len() >= self.cfg.spec.batch_size {
             self.replay.sample_into(
                 self.cfg.spec.batch_size,
                 &mut self.replay_rng,

@@ -53,8 +53,13 @@ pub struct TrainArgs {
     /// fixed thread count.
     #[arg(long)]
     pub threads: Option<usize>,
-    #[arg(long)]
+    /// Uniformly random actions for the first N steps [preset: 10000].
+    #[arg(long, value_name = "N")]
     pub random_steps: Option<usize>,
+    /// No update before step N; updates also wait for one full batch [preset: 0, as in
+    /// Algorithm 1; TD3's code uses the random phase's length].
+    #[arg(long, value_name = "N")]
+    pub learning_starts: Option<usize>,
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// Hidden units per layer, comma-separated, e.g. 512,512.
@@ -136,7 +141,8 @@ impl TrainArgs {
             target_rule => "--target-rule", steps => "--steps", seed => "--seed",
             eval_every => "--eval-every", eval_episodes => "--eval-episodes", out => "--out",
             checkpoint_every => "--checkpoint-every", log_every => "--log-every",
-            random_steps => "--random-steps", batch_size => "--batch-size", hidden => "--hidden",
+            random_steps => "--random-steps", learning_starts => "--learning-starts",
+            batch_size => "--batch-size", hidden => "--hidden",
             lr => "--lr", tau => "--tau", gamma => "--gamma", policy_delay => "--policy-delay",
             buffer_size => "--buffer-size", policy_noise => "--policy-noise",
             noise_clip => "--noise-clip", exploration_noise => "--exploration-noise",
@@ -173,6 +179,7 @@ impl TrainArgs {
         set!(
             critics,
             random_steps,
+            learning_starts,
             batch_size,
             hidden,
             lr,
