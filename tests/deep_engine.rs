@@ -176,6 +176,36 @@ fn same_seed_same_logs_other_seed_other_logs() {
     assert!(a.0.lines().count() >= 3, "{}", a.0);
 }
 
+/// The steps of `train.csv`'s rows: a row is written for a log window with updates.
+fn logged_steps(learning_starts: usize) -> Vec<usize> {
+    let out = tmp(&format!("starts-{learning_starts}"));
+    let mut spec = small(Algo::Td3);
+    spec.random_steps = 300;
+    spec.learning_starts = learning_starts;
+    let mut cfg = RunConfig::new("PointReach-v0", spec, 5, 600);
+    cfg.eval_episodes = 1;
+    cfg.log_every = 100;
+    Trainer::create(cfg, &out, false)
+        .unwrap()
+        .run(&RunOptions::default())
+        .unwrap();
+    let csv = std::fs::read_to_string(out.join("train.csv")).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+    csv.lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect()
+}
+
+#[test]
+fn updates_run_through_the_random_phase_unless_learning_starts_later() {
+    // Algorithm 1 (the presets): an update at every step once a batch of 32 fits, so
+    // the first window, steps 1-100, already has updates.
+    assert_eq!(logged_steps(0), vec![100, 200, 300, 400, 500, 600]);
+    // TD3's code: nothing before the 300 random steps end.
+    assert_eq!(logged_steps(300), vec![400, 500, 600]);
+}
+
 #[test]
 fn stored_physics_states_match_their_observations_and_survive_a_checkpoint() {
     // PointReach-v0's physics state is qpos = [p, g], which is also its observation.

@@ -239,6 +239,8 @@ fn the_command_writes_figures_tables_and_notes() {
     assert!(rep.contains("![T1](curves-T1.png)"));
     assert!(rep.contains("moving average over 2 evaluations"));
     assert!(rep.contains("- unfinished: a/T2/seed-2"));
+    // The paper reports nothing on tasks T1 and T2, so no table of its numbers.
+    assert!(!rep.contains("The paper's numbers"), "{rep}");
 }
 
 #[test]

@@ -9,9 +9,11 @@
 //! - [`stats`]: mean, std, moving average, IQM, stratified bootstrap, probability of
 //!   improvement.
 //! - [`report`]: curves, Tables 1-3, final-return statistics.
+//! - [`paper`]: the paper's own Tables 1-3, printed beside ours.
 //! - [`bias`]: Figure 2 (true against predicted Q-values) from the runs' `bias.csv`.
 
 pub mod bias;
+pub mod paper;
 pub mod plan;
 pub mod report;
 pub mod run_dir;

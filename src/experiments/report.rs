@@ -849,6 +849,18 @@ fn report_markdown(report: &Report) -> String {
          (with the maximising step).\n"
     );
     s.push_str(&max_return_markdown(report));
+    if let Some(paper) =
+        super::paper::max_return_markdown(&report.inventory.label_order, &report.tasks)
+    {
+        let _ = writeln!(
+            s,
+            "\nThe paper's numbers for the same rows and columns (Tables 1-3: Gym v2 tasks, \
+             {} seeds, at Sec. 8.1's budgets, which are far larger than a reduced run's; `-` \
+             where it reports none):\n",
+            super::paper::PAPER_SEEDS
+        );
+        s.push_str(&paper);
+    }
     let pct = o.bootstrap.confidence() * 100.0;
     let _ = writeln!(s, "\n## Final return: interquartile mean\n");
     let _ = writeln!(
