@@ -10,23 +10,14 @@ use opac::experiments::bias::{bias_curves, read_run_bias, BIAS_SUMMARY_CSV};
 use opac::experiments::report::{self, ReportOptions};
 use opac::experiments::stats::Bootstrap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn opac(args: &[String]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_opac"))
-        .args(args)
-        .output()
-        .expect("runs the binary")
-}
+mod train_support;
+use train_support::{opac, stderr, toy_flags};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("opac-bias-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
 }
 
 fn strings(v: &[&str]) -> Vec<String> {
@@ -35,32 +26,7 @@ fn strings(v: &[&str]) -> Vec<String> {
 
 /// A short toy run writing to `out`, plus `extra` flags.
 fn toy(out: &Path, steps: &str, extra: &[&str]) -> Vec<String> {
-    let mut a = strings(&[
-        "train",
-        "--env",
-        "PointReach-v0",
-        "--algo",
-        "opac",
-        "--steps",
-        steps,
-        "--random-steps",
-        "200",
-        "--hidden",
-        "16,16",
-        "--batch-size",
-        "32",
-        "--eval-every",
-        "200",
-        "--eval-episodes",
-        "3",
-        "--checkpoint-every",
-        "300",
-        "--log-every",
-        "100",
-        "--quiet",
-        "--out",
-    ]);
-    a.push(out.display().to_string());
+    let mut a = toy_flags(out, steps, "300");
     a.extend(strings(extra));
     a
 }

@@ -3,14 +3,10 @@
 //! MuJoCo pipeline (train, checkpoint, resume, eval) works end to end.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn opac(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_opac"))
-        .args(args)
-        .output()
-        .expect("runs the binary")
-}
+mod train_support;
+use train_support::{opac, stderr, toy_flags};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("opac-deep-cli-{name}-{}", std::process::id()));
@@ -18,41 +14,9 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).to_string()
-}
-
 /// A short toy run's flags, writing to `out`.
 fn toy(out: &Path, steps: &str) -> Vec<String> {
-    [
-        "train",
-        "--env",
-        "PointReach-v0",
-        "--algo",
-        "opac",
-        "--steps",
-        steps,
-        "--random-steps",
-        "200",
-        "--hidden",
-        "16,16",
-        "--batch-size",
-        "32",
-        "--eval-every",
-        "200",
-        "--eval-episodes",
-        "3",
-        "--checkpoint-every",
-        "200",
-        "--log-every",
-        "100",
-        "--quiet",
-        "--out",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .chain([out.display().to_string()])
-    .collect()
+    toy_flags(out, steps, "200")
 }
 
 fn run_ok(args: &[String]) -> Output {
@@ -244,9 +208,9 @@ fn resume_takes_no_run_flags_and_eval_needs_episodes() {
 fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
     let out = tmp("diverge");
     let mut args = toy(&out, "400");
-    // Checkpoint at step 200 (before any update), then updates with a learning rate that
-    // blows the parameters up.
-    args.extend(["--lr", "1e30"].map(String::from));
+    // Checkpoint at step 200 (updates wait for it), then updates with a learning rate
+    // that blows the parameters up.
+    args.extend(["--lr", "1e30", "--learning-starts", "200"].map(String::from));
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
     let o = opac(&a);
     assert!(!o.status.success());
