@@ -191,6 +191,88 @@ fn bounds(series: &[Series], log_y: bool) -> Option<((f64, f64), (f64, f64))> {
     Some((xs, ys))
 }
 
+/// A corner of the plotting area.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Corner {
+    UpperRight,
+    UpperLeft,
+    LowerRight,
+    LowerLeft,
+}
+
+impl Corner {
+    fn position(self) -> SeriesLabelPosition {
+        match self {
+            Corner::UpperRight => SeriesLabelPosition::UpperRight,
+            Corner::UpperLeft => SeriesLabelPosition::UpperLeft,
+            Corner::LowerRight => SeriesLabelPosition::LowerRight,
+            Corner::LowerLeft => SeriesLabelPosition::LowerLeft,
+        }
+    }
+}
+
+/// The corner for the legend that covers the fewest drawn points (lines, band edges):
+/// each corner is judged by the points in the box of 40% of the width and 35% of the
+/// height there; ties go to the earlier of upper right, upper left, lower right, lower left.
+const SAMPLES_PER_SEGMENT: usize = 16;
+
+fn legend_corner(series: &[Series], bounds: ((f64, f64), (f64, f64)), log_y: bool) -> Corner {
+    let ((x0, x1), (y0, y1)) = bounds;
+    let scale = |y: f64| {
+        if log_y {
+            y.max(f64::MIN_POSITIVE).ln()
+        } else {
+            y
+        }
+    };
+    let (ly0, ly1) = (scale(y0), scale(y1));
+    let mut counts = [0usize; 4];
+    let corners = [
+        Corner::UpperRight,
+        Corner::UpperLeft,
+        Corner::LowerRight,
+        Corner::LowerLeft,
+    ];
+    for s in series {
+        let bands = s.band.iter().flat_map(|(lo, hi)| [lo, hi]);
+        for ys in std::iter::once(&s.y).chain(bands) {
+            // Points along each segment, so a line crossing a corner counts there too.
+            let pts: Vec<(f64, f64)> = s.x.iter().copied().zip(ys.iter().copied()).collect();
+            let along = pts.windows(2).flat_map(|w| {
+                (0..SAMPLES_PER_SEGMENT).map(move |k| {
+                    let t = k as f64 / SAMPLES_PER_SEGMENT as f64;
+                    (
+                        w[0].0 + t * (w[1].0 - w[0].0),
+                        w[0].1 + t * (w[1].1 - w[0].1),
+                    )
+                })
+            });
+            for (x, y) in along.chain(pts.last().copied()) {
+                if !y.is_finite() {
+                    continue;
+                }
+                let fx = (x - x0) / (x1 - x0);
+                let fy = (scale(y) - ly0) / (ly1 - ly0);
+                for (count, corner) in counts.iter_mut().zip(corners) {
+                    let in_x = match corner {
+                        Corner::UpperRight | Corner::LowerRight => fx >= 0.6,
+                        _ => fx <= 0.4,
+                    };
+                    let in_y = match corner {
+                        Corner::UpperRight | Corner::UpperLeft => fy >= 0.65,
+                        _ => fy <= 0.35,
+                    };
+                    *count += (in_x && in_y) as usize;
+                }
+            }
+        }
+    }
+    let best = (0..4)
+        .min_by_key(|&i| (counts[i], i))
+        .expect("four corners");
+    corners[best]
+}
+
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     chart: &Chart,
@@ -200,11 +282,14 @@ where
     DB::ErrorType: 'static,
 {
     let ((x0, x1), (y0, y1)) = bounds(series, chart.log_y).ok_or("nothing to plot")?;
+    let corner = legend_corner(series, ((x0, x1), (y0, y1)), chart.log_y);
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let mut builder = ChartBuilder::on(root);
     builder
         .caption(chart.title, (FAMILY, 26))
         .margin(18)
+        // Room for the last x tick label, which is centred on the right edge.
+        .margin_right(40)
         .x_label_area_size(50)
         .y_label_area_size(80);
     macro_rules! body {
@@ -266,7 +351,7 @@ where
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .label_font((FAMILY, 16))
-                .position(SeriesLabelPosition::UpperRight)
+                .position(corner.position())
                 .draw()
                 .map_err(|e| e.to_string())?;
         }};
@@ -286,6 +371,30 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn legend_goes_to_the_emptiest_corner() {
+        let bounds = ((0.0, 10.0), (0.0, 10.0));
+        // A rising line fills the lower left and upper right: the upper left is free.
+        let rising = Series::new("r", vec![0.0, 10.0], vec![0.0, 10.0]);
+        assert_eq!(
+            legend_corner(std::slice::from_ref(&rising), bounds, false),
+            Corner::UpperLeft
+        );
+        // A falling line leaves the upper right free, the first choice on a tie.
+        let falling = Series::new("f", vec![0.0, 10.0], vec![10.0, 0.0]);
+        assert_eq!(
+            legend_corner(std::slice::from_ref(&falling), bounds, false),
+            Corner::UpperRight
+        );
+        // A line along the top, with a band down to the bottom on the left half.
+        let mut top = Series::new("t", vec![0.0, 5.0, 10.0], vec![10.0, 10.0, 10.0]);
+        top.band = Some((vec![0.0, 0.0, 10.0], vec![10.0, 10.0, 10.0]));
+        assert_eq!(
+            legend_corner(std::slice::from_ref(&top), bounds, false),
+            Corner::LowerRight
+        );
+    }
 
     #[test]
     fn tick_labels_are_short() {
