@@ -3,10 +3,12 @@
 //! hyper-parameters reaches 950 on InvertedPendulum-v5 within 30,000 steps.
 //!
 //! Run the long one in release: `cargo test --release --test deep_learning -- --ignored`
-//! (15-45 minutes a seed on two shared vCPUs). Measured with `opac train` and the same
-//! settings, evaluation means at steps 5k..30k: seed 0 9.9, 9.9, 118, 99, 83, 135; seed 1
-//! 16.7, 16.7, 93, 72, 80, 1000; seed 2 8.9, 8.9, 82, 84, 185, 1000. Seed 0 misses, so this
-//! test does not pass yet.
+//! (20-30 minutes a seed on two shared vCPUs). Measured with `opac train` and the same
+//! settings (the sweep in `results/reduced/`), evaluation means at steps 5k..30k:
+//! seed 0 55.3, 41.7, 77.6, 45.8, 31.1, 61.6; seed 1 75.8, 69.1, 206, 42.6, 71.5, 1000;
+//! seed 2 51.8, 42.1, 41.6, 42.3, 59.8, 178. Seeds 0 and 2 miss, so this test does not
+//! pass. SAC's preset reaches 1000 by 30,000 steps on all three seeds in the same sweep, and
+//! OPAC's with `--hidden 256,256` (nothing else changed) reaches 1000 on seeds 0 and 2.
 
 use opac::agents::spec::{Algo, Spec};
 use opac::agents::train::{read_eval, RunConfig, RunOptions, Trainer};
@@ -78,7 +80,7 @@ const PENDULUM_STEPS: usize = 30_000;
 const PENDULUM_TARGET: f64 = 950.0;
 
 #[test]
-#[ignore = "paper hyper-parameters, 30,000 steps a seed: 15-45 min a seed in release"]
+#[ignore = "paper hyper-parameters, 30,000 steps a seed: 20-30 min a seed in release"]
 fn opac_reaches_950_on_inverted_pendulum_within_30k_steps() {
     for seed in PENDULUM_SEEDS {
         let mut cfg = RunConfig::new(
