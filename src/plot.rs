@@ -211,11 +211,12 @@ impl Corner {
     }
 }
 
+/// Points sampled along each line segment when judging where the legend goes.
+const SAMPLES_PER_SEGMENT: usize = 16;
+
 /// The corner for the legend that covers the fewest drawn points (lines, band edges):
 /// each corner is judged by the points in the box of 40% of the width and 35% of the
 /// height there; ties go to the earlier of upper right, upper left, lower right, lower left.
-const SAMPLES_PER_SEGMENT: usize = 16;
-
 fn legend_corner(series: &[Series], bounds: ((f64, f64), (f64, f64)), log_y: bool) -> Corner {
     let ((x0, x1), (y0, y1)) = bounds;
     let scale = |y: f64| {
