@@ -124,8 +124,11 @@ fn a_killed_sweep_resumes_interrupted_runs_and_loses_nothing_else() {
         .unwrap();
     let first = out.join("opac/Toy-v0/seed-0");
     let deadline = Instant::now() + Duration::from_secs(20);
-    while !std::fs::read_to_string(first.join("checkpoint/meta.json"))
+    // The fake trainer writes the checkpoint, then `status.json`: wait for both, or the
+    // kill can fall between them.
+    while !(std::fs::read_to_string(first.join("checkpoint/meta.json"))
         .is_ok_and(|s| s.contains("\"step\": 100"))
+        && state(&first).is_some())
     {
         assert!(
             Instant::now() < deadline,
