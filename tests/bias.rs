@@ -11,8 +11,8 @@ use opac::experiments::report::{self, ReportOptions};
 use opac::experiments::stats::Bootstrap;
 use std::path::{Path, PathBuf};
 
-mod train_support;
-use train_support::{opac, stderr, toy_flags};
+mod cli_support;
+use cli_support::{opac, stderr, toy_flags};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("opac-bias-{name}-{}", std::process::id()));
@@ -43,7 +43,7 @@ const BIAS: &[&str] = &[
 ];
 
 fn run_ok(args: &[String]) {
-    let o = opac(args);
+    let o = opac(args, &[]);
     assert!(o.status.success(), "{args:?}: {}", stderr(&o));
 }
 
@@ -108,7 +108,7 @@ fn bad_bias_flags_are_refused_before_anything_is_written() {
     ];
     for (i, (extra, needle)) in cases.iter().enumerate() {
         let out = tmp(&format!("bad{i}"));
-        let o = opac(&toy(&out, "400", extra));
+        let o = opac(&toy(&out, "400", extra), &[]);
         assert!(!o.status.success(), "{extra:?} accepted");
         let msg = stderr(&o);
         assert!(msg.contains(needle), "{extra:?}: {msg}");
@@ -117,14 +117,17 @@ fn bad_bias_flags_are_refused_before_anything_is_written() {
     // A resumed run keeps its own measurement settings.
     let out = tmp("resume-flags");
     run_ok(&toy(&out, "300", BIAS));
-    let o = opac(&strings(&[
-        "train",
-        "--resume",
-        out.to_str().unwrap(),
-        "--bias-every",
-        "100",
-        "--quiet",
-    ]));
+    let o = opac(
+        &strings(&[
+            "train",
+            "--resume",
+            out.to_str().unwrap(),
+            "--bias-every",
+            "100",
+            "--quiet",
+        ]),
+        &[],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("drop --bias-every"), "{}", stderr(&o));
     std::fs::remove_dir_all(&out).unwrap();
@@ -248,12 +251,15 @@ fn report_draws_figure_2_from_bias_csv_with_hand_computed_means() {
     assert!(md.contains("bias-T1-opac.png"));
     assert!(md.contains("unreadable, left out") && md.contains("sac/T1/seed-0"));
     // From the command line too.
-    let o = opac(&strings(&[
-        "report",
-        sweep.to_str().unwrap(),
-        "--out",
-        root.join("cli").to_str().unwrap(),
-    ]));
+    let o = opac(
+        &strings(&[
+            "report",
+            sweep.to_str().unwrap(),
+            "--out",
+            root.join("cli").to_str().unwrap(),
+        ]),
+        &[],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(root.join("cli/bias-T1-opac.png").exists());
     std::fs::remove_dir_all(&root).unwrap();

@@ -5,8 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-mod train_support;
-use train_support::{opac, stderr, toy_flags};
+mod cli_support;
+use cli_support::{opac, stderr, toy_flags};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("opac-deep-cli-{name}-{}", std::process::id()));
@@ -21,7 +21,7 @@ fn toy(out: &Path, steps: &str) -> Vec<String> {
 
 fn run_ok(args: &[String]) -> Output {
     let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&args);
+    let o = opac(&args, &[]);
     assert!(o.status.success(), "{args:?}: {}", stderr(&o));
     o
 }
@@ -39,7 +39,7 @@ fn refused(name: &str, extra: &[&str], needle: &str) {
         args.push(e.to_string());
     }
     let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&args);
+    let o = opac(&args, &[]);
     assert!(!o.status.success(), "{name}: accepted");
     let msg = stderr(&o);
     assert!(msg.contains(needle), "{name}: {msg}");
@@ -108,7 +108,7 @@ fn an_existing_run_is_refused_and_left_intact_unless_forced() {
     let before = snapshot(&out);
     let args = toy(&out, "400");
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&a);
+    let o = opac(&a, &[]);
     assert!(!o.status.success());
     assert!(stderr(&o).contains("already holds a run"), "{}", stderr(&o));
     assert_eq!(snapshot(&out), before);
@@ -123,10 +123,13 @@ fn an_existing_run_is_refused_and_left_intact_unless_forced() {
 #[test]
 fn missing_or_corrupt_checkpoints_are_refused() {
     let none = tmp("none");
-    let o = opac(&["train", "--resume", none.to_str().unwrap(), "--quiet"]);
+    let o = opac(
+        &["train", "--resume", none.to_str().unwrap(), "--quiet"],
+        &[],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("holds no run"), "{}", stderr(&o));
-    let o = opac(&["eval", "--run", none.to_str().unwrap()]);
+    let o = opac(&["eval", "--run", none.to_str().unwrap()], &[]);
     assert!(!o.status.success());
 
     let out = tmp("corrupt");
@@ -142,10 +145,16 @@ fn missing_or_corrupt_checkpoints_are_refused() {
     let eval_before = std::fs::read(out.join("eval.csv")).unwrap();
     // Truncated tensor file.
     std::fs::write(&tensors, &good[..good.len() / 2]).unwrap();
-    let o = opac(&["train", "--resume", out.to_str().unwrap(), "--quiet"]);
+    let o = opac(
+        &["train", "--resume", out.to_str().unwrap(), "--quiet"],
+        &[],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("corrupt"), "{}", stderr(&o));
-    let o = opac(&["eval", "--run", out.to_str().unwrap(), "--episodes", "2"]);
+    let o = opac(
+        &["eval", "--run", out.to_str().unwrap(), "--episodes", "2"],
+        &[],
+    );
     assert!(!o.status.success());
     assert_eq!(
         std::fs::read(&tensors).unwrap().len(),
@@ -157,13 +166,19 @@ fn missing_or_corrupt_checkpoints_are_refused() {
     // Garbage meta.json.
     let meta = std::fs::read(ck.join("meta.json")).unwrap();
     std::fs::write(ck.join("meta.json"), b"{ not json").unwrap();
-    let o = opac(&["train", "--resume", out.to_str().unwrap(), "--quiet"]);
+    let o = opac(
+        &["train", "--resume", out.to_str().unwrap(), "--quiet"],
+        &[],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("corrupt"), "{}", stderr(&o));
     std::fs::write(ck.join("meta.json"), &meta).unwrap();
     // No checkpoint at all.
     std::fs::remove_dir_all(&ck).unwrap();
-    let o = opac(&["train", "--resume", out.to_str().unwrap(), "--quiet"]);
+    let o = opac(
+        &["train", "--resume", out.to_str().unwrap(), "--quiet"],
+        &[],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("no checkpoint"), "{}", stderr(&o));
     std::fs::remove_dir_all(&out).unwrap();
@@ -173,32 +188,41 @@ fn missing_or_corrupt_checkpoints_are_refused() {
 fn resume_takes_no_run_flags_and_eval_needs_episodes() {
     let out = tmp("flags");
     run_ok(&toy(&out, "200"));
-    let o = opac(&[
-        "train",
-        "--resume",
-        out.to_str().unwrap(),
-        "--lr",
-        "0.1",
-        "--quiet",
-    ]);
+    let o = opac(
+        &[
+            "train",
+            "--resume",
+            out.to_str().unwrap(),
+            "--lr",
+            "0.1",
+            "--quiet",
+        ],
+        &[],
+    );
     assert!(!o.status.success());
     assert!(stderr(&o).contains("drop --lr"), "{}", stderr(&o));
-    let o = opac(&["eval", "--run", out.to_str().unwrap(), "--episodes", "0"]);
+    let o = opac(
+        &["eval", "--run", out.to_str().unwrap(), "--episodes", "0"],
+        &[],
+    );
     assert!(!o.status.success());
     assert!(
         stderr(&o).contains("--episodes must be at least 1"),
         "{}",
         stderr(&o)
     );
-    let o = opac(&[
-        "eval",
-        "--run",
-        out.to_str().unwrap(),
-        "--episodes",
-        "2",
-        "--seed",
-        "5",
-    ]);
+    let o = opac(
+        &[
+            "eval",
+            "--run",
+            out.to_str().unwrap(),
+            "--episodes",
+            "2",
+            "--seed",
+            "5",
+        ],
+        &[],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("mean"));
     std::fs::remove_dir_all(&out).unwrap();
@@ -212,13 +236,16 @@ fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
     // that blows the parameters up.
     args.extend(["--lr", "1e30", "--learning-starts", "200"].map(String::from));
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&a);
+    let o = opac(&a, &[]);
     assert!(!o.status.success());
     let msg = stderr(&o);
     assert!(msg.contains("diverged at step"), "{msg}");
     let meta = std::fs::read_to_string(out.join("checkpoint/meta.json")).unwrap();
     assert!(meta.contains("\"step\": 200"), "{meta}");
-    let o = opac(&["eval", "--run", out.to_str().unwrap(), "--episodes", "2"]);
+    let o = opac(
+        &["eval", "--run", out.to_str().unwrap(), "--episodes", "2"],
+        &[],
+    );
     assert!(
         o.status.success(),
         "the last checkpoint loads: {}",

@@ -2,13 +2,13 @@
 //! the Tables 1-3 definition, the curves, the smoothing, the IQM and the probability of
 //! improvement, and the listing of missing, unfinished and unreadable runs.
 
-mod sweep_support;
+mod cli_support;
 
 use approx::assert_abs_diff_eq;
+use cli_support::*;
 use opac::experiments::report::{self, Progress, ReportOptions};
 use opac::experiments::stats::Bootstrap;
 use std::path::Path;
-use sweep_support::*;
 
 /// Writes a run folder with evaluation returns `returns` at steps 10, 20, ...
 fn run(root: &Path, label: &str, task: &str, seed: u64, returns: &[f64], finished: bool) {

@@ -3,13 +3,13 @@
 //! interrupted runs from their checkpoints, skips the finished ones, and ends with the
 //! same evaluations as a sweep that was never interrupted; the report reads it.
 
-mod sweep_support;
+mod cli_support;
 
+use cli_support::*;
 use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use sweep_support::*;
 
 const TASK: &str = "PointReach-v0";
 const STEPS: &str = "2000";

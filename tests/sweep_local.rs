@@ -2,12 +2,12 @@
 //! contract: process limits, skipping finished runs, resuming interrupted ones, failures,
 //! and each refusal of bad input.
 
-mod sweep_support;
+mod cli_support;
 
+use cli_support::*;
 use std::os::unix::process::CommandExt;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-use sweep_support::*;
 
 fn sweep_args<'a>(out: &'a str, trainer: &'a str, seeds: &'a str, jobs: &'a str) -> Vec<&'a str> {
     vec![

@@ -2,11 +2,11 @@
 //! `sbatch` on PATH, the generated script run as Slurm would run each array task, and the
 //! refusals. `scripts/slurm-test.sh` runs the same against a real Slurm.
 
-mod sweep_support;
+mod cli_support;
 
+use cli_support::*;
 use std::os::unix::fs::PermissionsExt;
 use std::process::Command;
-use sweep_support::*;
 
 fn slurm_args<'a>(out: &'a str, trainer: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec![

@@ -1,8 +1,10 @@
-//! Shared by the sweep tests: scratch folders, a fake `opac train` for testing the
-//! scheduling (skip / resume / start, process limits) without training anything, and
-//! helpers to run the `opac` binary.
+//! Shared by the tests that run the `opac` binary: scratch folders, the flags of a short
+//! toy-task training run, a fake `opac train` for testing the sweep's scheduling (skip /
+//! resume / start, process limits) without training anything, and helpers to run the
+//! binary and read run folders.
 #![allow(dead_code)]
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -106,7 +108,7 @@ pub fn fake_trainer(dir: &Path) -> PathBuf {
 }
 
 /// Runs `opac` with `args` and the environment `env`.
-pub fn opac(args: &[&str], env: &[(&str, &str)]) -> Output {
+pub fn opac<S: AsRef<OsStr>>(args: &[S], env: &[(&str, &str)]) -> Output {
     let mut cmd = Command::new(OPAC);
     cmd.args(args);
     for (k, v) in env {
@@ -117,6 +119,40 @@ pub fn opac(args: &[&str], env: &[(&str, &str)]) -> Output {
 
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// The flags of a short OPAC run on `PointReach-v0` with tiny networks, `steps` steps,
+/// a checkpoint every `checkpoint_every` steps, writing to `out`.
+pub fn toy_flags(out: &Path, steps: &str, checkpoint_every: &str) -> Vec<String> {
+    [
+        "train",
+        "--env",
+        "PointReach-v0",
+        "--algo",
+        "opac",
+        "--steps",
+        steps,
+        "--random-steps",
+        "200",
+        "--hidden",
+        "16,16",
+        "--batch-size",
+        "32",
+        "--eval-every",
+        "200",
+        "--eval-episodes",
+        "3",
+        "--checkpoint-every",
+        checkpoint_every,
+        "--log-every",
+        "100",
+        "--quiet",
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([out.display().to_string()])
+    .collect()
 }
 
 pub fn stdout(o: &Output) -> String {
