@@ -191,33 +191,20 @@ fn bounds(series: &[Series], log_y: bool) -> Option<((f64, f64), (f64, f64))> {
     Some((xs, ys))
 }
 
-/// A corner of the plotting area.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Corner {
-    UpperRight,
-    UpperLeft,
-    LowerRight,
-    LowerLeft,
-}
-
-impl Corner {
-    fn position(self) -> SeriesLabelPosition {
-        match self {
-            Corner::UpperRight => SeriesLabelPosition::UpperRight,
-            Corner::UpperLeft => SeriesLabelPosition::UpperLeft,
-            Corner::LowerRight => SeriesLabelPosition::LowerRight,
-            Corner::LowerLeft => SeriesLabelPosition::LowerLeft,
-        }
-    }
-}
-
 /// Points sampled along each line segment when judging where the legend goes.
 const SAMPLES_PER_SEGMENT: usize = 16;
+
+/// The legend's corners in order of preference, as (on the right, at the top).
+const CORNERS: [(bool, bool); 4] = [(true, true), (false, true), (true, false), (false, false)];
 
 /// The corner for the legend that covers the fewest drawn points (lines, band edges):
 /// each corner is judged by the points in the box of 40% of the width and 35% of the
 /// height there; ties go to the earlier of upper right, upper left, lower right, lower left.
-fn legend_corner(series: &[Series], bounds: ((f64, f64), (f64, f64)), log_y: bool) -> Corner {
+fn legend_corner(
+    series: &[Series],
+    bounds: ((f64, f64), (f64, f64)),
+    log_y: bool,
+) -> SeriesLabelPosition {
     let ((x0, x1), (y0, y1)) = bounds;
     let scale = |y: f64| {
         if log_y {
@@ -228,12 +215,6 @@ fn legend_corner(series: &[Series], bounds: ((f64, f64), (f64, f64)), log_y: boo
     };
     let (ly0, ly1) = (scale(y0), scale(y1));
     let mut counts = [0usize; 4];
-    let corners = [
-        Corner::UpperRight,
-        Corner::UpperLeft,
-        Corner::LowerRight,
-        Corner::LowerLeft,
-    ];
     for s in series {
         let bands = s.band.iter().flat_map(|(lo, hi)| [lo, hi]);
         for ys in std::iter::once(&s.y).chain(bands) {
@@ -254,15 +235,9 @@ fn legend_corner(series: &[Series], bounds: ((f64, f64), (f64, f64)), log_y: boo
                 }
                 let fx = (x - x0) / (x1 - x0);
                 let fy = (scale(y) - ly0) / (ly1 - ly0);
-                for (count, corner) in counts.iter_mut().zip(corners) {
-                    let in_x = match corner {
-                        Corner::UpperRight | Corner::LowerRight => fx >= 0.6,
-                        _ => fx <= 0.4,
-                    };
-                    let in_y = match corner {
-                        Corner::UpperRight | Corner::UpperLeft => fy >= 0.65,
-                        _ => fy <= 0.35,
-                    };
+                for (count, (right, top)) in counts.iter_mut().zip(CORNERS) {
+                    let in_x = if right { fx >= 0.6 } else { fx <= 0.4 };
+                    let in_y = if top { fy >= 0.65 } else { fy <= 0.35 };
                     *count += (in_x && in_y) as usize;
                 }
             }
@@ -271,7 +246,12 @@ fn legend_corner(series: &[Series], bounds: ((f64, f64), (f64, f64)), log_y: boo
     let best = (0..4)
         .min_by_key(|&i| (counts[i], i))
         .expect("four corners");
-    corners[best]
+    match CORNERS[best] {
+        (true, true) => SeriesLabelPosition::UpperRight,
+        (false, true) => SeriesLabelPosition::UpperLeft,
+        (true, false) => SeriesLabelPosition::LowerRight,
+        (false, false) => SeriesLabelPosition::LowerLeft,
+    }
 }
 
 fn draw<DB: DrawingBackend>(
@@ -352,7 +332,7 @@ where
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .label_font((FAMILY, 16))
-                .position(corner.position())
+                .position(corner)
                 .draw()
                 .map_err(|e| e.to_string())?;
         }};
@@ -380,20 +360,20 @@ mod tests {
         let rising = Series::new("r", vec![0.0, 10.0], vec![0.0, 10.0]);
         assert_eq!(
             legend_corner(std::slice::from_ref(&rising), bounds, false),
-            Corner::UpperLeft
+            SeriesLabelPosition::UpperLeft
         );
         // A falling line leaves the upper right free, the first choice on a tie.
         let falling = Series::new("f", vec![0.0, 10.0], vec![10.0, 0.0]);
         assert_eq!(
             legend_corner(std::slice::from_ref(&falling), bounds, false),
-            Corner::UpperRight
+            SeriesLabelPosition::UpperRight
         );
         // A line along the top, with a band down to the bottom on the left half.
         let mut top = Series::new("t", vec![0.0, 5.0, 10.0], vec![10.0, 10.0, 10.0]);
         top.band = Some((vec![0.0, 0.0, 10.0], vec![10.0, 10.0, 10.0]));
         assert_eq!(
             legend_corner(std::slice::from_ref(&top), bounds, false),
-            Corner::LowerRight
+            SeriesLabelPosition::LowerRight
         );
     }
 
