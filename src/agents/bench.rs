@@ -6,16 +6,15 @@
 //! act, step the environment, store the transition, sample a batch, and one
 //! [`Engine::update_timed`]. It reports the wall time of each part, the floating-point
 //! work of the step ([`StepFlops`]) and the rate that gives, next to the rate of a large
-//! single-precision matrix product measured in the same process through the same path
-//! (a dfdx `matmul`, hence the same `gemm`), so the ratio stays meaningful on a busy
-//! machine.
+//! single-precision matrix product measured in the same process with the same kernels
+//! as the layers' products (`gemm` 0.19, [`super::linear`]), so the ratio stays
+//! meaningful on a busy machine.
 
 use super::engine::{Engine, EngineError, PhaseTimes};
-use super::nets::mat;
+use super::linear::{gemm, Kernels, View};
 use super::replay::{Batch, ReplayBuffer};
 use super::spec::{ActorQ, Algo, PolicyKind, Spec, SpecError};
 use crate::envs::{Env, EnvError};
-use dfdx::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -231,22 +230,26 @@ fn median(xs: &mut [f64]) -> f64 {
     }
 }
 
-/// GFLOP/s of each of `reps` products of two `size x size` f32 matrices through dfdx.
+/// GFLOP/s of each of `reps` products of two `size x size` f32 matrices, by the
+/// kernels of the layers' products ([`Kernels::Fast`]).
 pub fn matmul_rates(size: usize, reps: usize) -> Vec<f64> {
-    let dev = super::nets::device();
     let mut rng = ChaCha8Rng::seed_from_u64(0x6e44);
     let mut draw = || -> Vec<f32> { (0..size * size).map(|_| rng.gen_range(-1.0..1.0)).collect() };
-    let a = mat(&dev, draw(), size, size);
-    let b = mat(&dev, draw(), size, size);
+    let (a, b) = (draw(), draw());
+    let mut c = vec![0.0f32; size * size];
+    let product = |c: &mut [f32]| {
+        let (a, b) = (View::rows(&a, size), View::rows(&b, size));
+        gemm(Kernels::Fast, (size, size, size), c, false, a, b);
+    };
     let flop = 2.0 * (size as f64).powi(3);
     // One untimed product: page faults, thread start-up.
-    std::hint::black_box(a.clone().matmul(b.clone()));
+    product(&mut c);
     (0..reps)
         .map(|_| {
             let clock = Instant::now();
-            let c = a.clone().matmul(b.clone());
+            product(&mut c);
             let t = clock.elapsed().as_secs_f64();
-            std::hint::black_box(c);
+            std::hint::black_box(&c);
             flop / t / 1e9
         })
         .collect()

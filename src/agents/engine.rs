@@ -450,7 +450,7 @@ impl Engine {
         let mut critic_loss = 0.0;
         let mut mean_q = 0.0;
         for i in 0..self.critics.len() {
-            let q = self.critics[i].forward_traced(sa.retaped());
+            let q = self.critics[i].forward_traced_leaf(sa.retaped());
             if i == 0 {
                 let qv = q.as_vec();
                 mean_q = qv.iter().sum::<f32>() / n as f32;

@@ -55,7 +55,7 @@ pub mod bench;
 pub mod bias;
 pub mod checkpoint;
 pub mod engine;
-pub mod matmul;
+pub mod linear;
 pub mod nets;
 pub mod policy;
 pub mod replay;

@@ -7,6 +7,7 @@
 //! Initialisation is PyTorch's default for `nn.Linear`: `U(-1/sqrt(in), 1/sqrt(in))` for
 //! weights and biases, drawn from our own seeded generator.
 
+use super::linear::linear;
 use dfdx::prelude::*;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -35,26 +36,6 @@ pub fn mat(dev: &Cpu, data: Vec<f32>, rows: usize, cols: usize) -> Mat {
 pub fn fresh(m: &Mat) -> Mat {
     let (r, c) = *m.shape();
     mat(m.device(), m.as_vec(), r, c)
-}
-
-/// `x W + b`, then ReLU when `relu`.
-fn linear<T, R>(x: Mat<T>, w: Mat<R>, b: Mat<R>, relu: bool) -> Mat<T>
-where
-    T: Tape<f32, Cpu> + Merge<R>,
-    R: Tape<f32, Cpu>,
-{
-    let n = x.shape().0;
-    let out = w.shape().1;
-    let h = super::matmul::matmul(x, w);
-    let b = b
-        .reshape_like(&(out,))
-        .broadcast_like::<_, Axis<0>>(&(n, out));
-    let y = h + b;
-    if relu {
-        y.relu()
-    } else {
-        y
-    }
 }
 
 /// Layers `sizes[0] -> sizes[1] -> ... -> sizes[L]`, ReLU between layers and, when
@@ -102,14 +83,24 @@ impl Mlp {
     pub fn forward<T: Tape<f32, Cpu> + Merge<NoneTape>>(&self, x: Mat<T>) -> Mat<T> {
         let mut h = x;
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            h = linear(h, w.clone(), b.clone(), self.relu_after(i));
+            h = linear(h, w.clone(), b.clone(), self.relu_after(i), true);
         }
         h
     }
 
     /// Forward with traced parameters: `backward()` of anything computed from the
-    /// output yields gradients for [`Mlp::params`].
+    /// output yields gradients for [`Mlp::params`], and for `x`.
     pub fn forward_traced(&self, x: Traced) -> Traced {
+        self.traced(x, true)
+    }
+
+    /// [`Mlp::forward_traced`] on a leaf input whose gradient nobody reads (a batch of
+    /// observations, or of state-action pairs): `x` gets none.
+    pub fn forward_traced_leaf(&self, x: Traced) -> Traced {
+        self.traced(x, false)
+    }
+
+    fn traced(&self, x: Traced, input_grad: bool) -> Traced {
         let mut h = x;
         for (i, (w, b)) in self.layers.iter().enumerate() {
             h = linear(
@@ -117,6 +108,7 @@ impl Mlp {
                 w.trace(Gradients::leaky()),
                 b.trace(Gradients::leaky()),
                 self.relu_after(i),
+                input_grad || i > 0,
             );
         }
         h

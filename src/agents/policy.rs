@@ -27,7 +27,8 @@ pub type Scalar<T = NoneTape> = Tensor<(), f32, Cpu, T>;
 /// How parameters enter a forward pass: frozen (no tape) or traced.
 pub trait Mode {
     type T: Tape<f32, Cpu> + Merge<Self::T> + Merge<NoneTape>;
-    fn input(x: Mat) -> Mat<Self::T>;
+    /// `mlp` on the network input `x`, whose own gradient nobody reads.
+    fn run_leaf(mlp: &Mlp, x: Mat) -> Mat<Self::T>;
     fn run(mlp: &Mlp, x: Mat<Self::T>) -> Mat<Self::T>;
 }
 
@@ -38,8 +39,8 @@ pub struct Train;
 
 impl Mode for Frozen {
     type T = NoneTape;
-    fn input(x: Mat) -> Mat {
-        x
+    fn run_leaf(mlp: &Mlp, x: Mat) -> Mat {
+        mlp.forward(x)
     }
     fn run(mlp: &Mlp, x: Mat) -> Mat {
         mlp.forward(x)
@@ -48,8 +49,8 @@ impl Mode for Frozen {
 
 impl Mode for Train {
     type T = OwnedTape<f32, Cpu>;
-    fn input(x: Mat) -> Mat<Self::T> {
-        x.traced(Gradients::leaky())
+    fn run_leaf(mlp: &Mlp, x: Mat) -> Mat<Self::T> {
+        mlp.forward_traced_leaf(x.traced(Gradients::leaky()))
     }
     fn run(mlp: &Mlp, x: Mat<Self::T>) -> Mat<Self::T> {
         mlp.forward_traced(x)
@@ -216,7 +217,7 @@ impl Actor {
     /// `(mu, log_std)` of the Gaussian, log-std squashed into its bounds.
     fn heads<M: Mode>(&self, obs: Mat) -> (Mat<M::T>, Mat<M::T>) {
         let head = self.log_std.as_ref().expect("a Gaussian actor");
-        let h = M::run(&self.trunk, M::input(obs));
+        let h = M::run_leaf(&self.trunk, obs);
         let mu = M::run(&self.mean, h.retaped::<M::T>());
         let raw = M::run(head, h);
         let half_range = 0.5 * (self.log_std_max - self.log_std_min);
@@ -240,7 +241,7 @@ impl Actor {
     pub fn deterministic<M: Mode>(&self, obs: Mat, bounds: &Bounds) -> Mat<M::T> {
         let n = obs.shape().0;
         let dev = obs.device().clone();
-        let h = M::run(&self.trunk, M::input(obs));
+        let h = M::run_leaf(&self.trunk, obs);
         let mu = M::run(&self.mean, h);
         mu.tanh() * Bounds::rows(&dev, &bounds.scale, n) + Bounds::rows(&dev, &bounds.bias, n)
     }

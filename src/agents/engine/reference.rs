@@ -115,7 +115,9 @@ impl Engine {
     /// The reference of [`Engine::update`] (the same iteration of Algorithm 1's inner
     /// loop).
     pub fn update_reference(&mut self, batch: &Batch) -> Result<Metrics, EngineError> {
-        crate::agents::matmul::with_dfdx_matmul(|| self.update_reference_inner(batch))
+        crate::agents::linear::with_kernels(crate::agents::linear::Kernels::Dfdx, || {
+            self.update_reference_inner(batch)
+        })
     }
 
     fn update_reference_inner(&mut self, batch: &Batch) -> Result<Metrics, EngineError> {
@@ -300,6 +302,7 @@ impl Engine {
 mod tests {
     use super::*;
     use crate::agents::bench::random_replay;
+    use crate::agents::linear::{with_kernels, Kernels};
     use crate::agents::spec::Algo;
 
     /// Updates compared per preset: covers the delayed actor (D = 2) and TADD's
@@ -346,29 +349,109 @@ mod tests {
         ]
     }
 
-    /// Tolerance: none. The optimised step reorders no floating-point operation, so
-    /// parameters, moments, temperature, generator state and metrics must be
-    /// bit-identical to the reference's.
+    fn engines(algo: Algo, low: &[f64], high: &[f64]) -> (Engine, Engine) {
+        let mut spec = Spec::preset(algo);
+        spec.hidden = vec![64, 48];
+        spec.batch_size = 32;
+        let fast = Engine::new(spec.clone(), 11, low, high, SEED).unwrap();
+        let plain = Engine::new(spec, 11, low, high, SEED).unwrap();
+        // The reference allocates every buffer afresh.
+        plain.dev.disable_cache();
+        (fast, plain)
+    }
+
+    /// Tolerance: none. On dfdx's own `gemm` 0.15 the optimised step reorders no
+    /// floating-point operation, so parameters, moments, temperature, generator state
+    /// and metrics must be bit-identical to the reference's.
     #[test]
-    fn optimised_update_is_bit_identical_to_the_reference() {
+    fn optimised_update_on_gemm_0_15_is_bit_identical_to_the_reference() {
         let (low, high) = ([-1.0, -0.4, 0.0], [1.0, 0.4, 2.0]);
         let mut rng = ChaCha8Rng::seed_from_u64(SEED);
         let replay = random_replay(500, 11, &low, &high, &mut rng);
         for algo in Algo::ALL {
-            let mut spec = Spec::preset(algo);
-            spec.hidden = vec![64, 48];
-            spec.batch_size = 32;
-            let mut fast = Engine::new(spec.clone(), 11, &low, &high, SEED).unwrap();
-            let mut plain = Engine::new(spec, 11, &low, &high, SEED).unwrap();
-            // The reference allocates every buffer afresh.
-            plain.dev.disable_cache();
+            let (mut fast, mut plain) = engines(algo, &low, &high);
             assert_same_state(&fast, &plain, "at start");
             for k in 0..UPDATES {
                 let batch = replay.sample(32, &mut rng);
-                let mf = fast.update(&batch).unwrap();
+                let mf = with_kernels(Kernels::Gemm015, || fast.update(&batch)).unwrap();
                 let mp = plain.update_reference(&batch).unwrap();
                 assert_eq!(metric_bits(&mf), metric_bits(&mp), "{algo} update {k}");
                 assert_same_state(&fast, &plain, &format!("{algo} update {k}"));
+            }
+        }
+    }
+
+    /// `|a - b| / max(|b|, 1e-3)`.
+    fn rel(a: f32, b: f32) -> f64 {
+        (a as f64 - b as f64).abs() / (b as f64).abs().max(1e-3)
+    }
+
+    /// The fast kernels (`gemm` 0.19) sum each product in another order, so the step
+    /// differs from the reference by f32 rounding, carried through Adam. Tolerances:
+    /// every metric within 1e-4 relative at every update, and every parameter tensor's
+    /// total change over the updates within 1e-3 of the reference's change (relative
+    /// Frobenius distance). Measured: at most 4.4e-5 (a TADD target tensor, whose change
+    /// is one small Polyak step), 2e-6 elsewhere; a wrong gradient gives order 1.
+    const METRIC_REL_TOL: f64 = 1e-4;
+    const CHANGE_REL_TOL: f64 = 1e-3;
+
+    #[test]
+    fn optimised_update_on_the_fast_kernels_matches_the_reference_to_rounding() {
+        let (low, high) = ([-1.0, -0.4, 0.0], [1.0, 0.4, 2.0]);
+        let mut rng = ChaCha8Rng::seed_from_u64(SEED);
+        let replay = random_replay(500, 11, &low, &high, &mut rng);
+        for algo in Algo::ALL {
+            let (mut fast, mut plain) = engines(algo, &low, &high);
+            let start: Vec<Vec<f32>> = plain
+                .named_params()
+                .iter()
+                .map(|(_, p)| p.as_vec())
+                .collect();
+            for k in 0..UPDATES {
+                let batch = replay.sample(32, &mut rng);
+                let mf = with_kernels(Kernels::Fast, || fast.update(&batch)).unwrap();
+                let mp = plain.update_reference(&batch).unwrap();
+                let pairs = [
+                    (Some(mf.critic_loss), Some(mp.critic_loss)),
+                    (mf.actor_loss, mp.actor_loss),
+                    (Some(mf.alpha), Some(mp.alpha)),
+                    (Some(mf.mean_q), Some(mp.mean_q)),
+                    (mf.entropy, mp.entropy),
+                ];
+                for (i, pair) in pairs.into_iter().enumerate() {
+                    match pair {
+                        (Some(a), Some(b)) => assert!(
+                            rel(a, b) < METRIC_REL_TOL,
+                            "{algo} update {k}: metric {i}: {a} vs {b}"
+                        ),
+                        (None, None) => {}
+                        _ => panic!("{algo} update {k}: metric {i} present in one step only"),
+                    }
+                }
+            }
+            assert_eq!(fast.rng, plain.rng, "{algo}: generator");
+            for (((name, pf), (_, pp)), p0) in fast
+                .named_params()
+                .iter()
+                .zip(plain.named_params())
+                .zip(&start)
+            {
+                let (pf, pp) = (pf.as_vec(), pp.as_vec());
+                let (mut num, mut den) = (0.0f64, 0.0f64);
+                for ((f, p), s) in pf.iter().zip(&pp).zip(p0) {
+                    num += (*f as f64 - *p as f64).powi(2);
+                    den += (*p as f64 - *s as f64).powi(2);
+                }
+                // Tensors no update touched (targets of TD3 before its Polyak) are equal.
+                let dist = if den == 0.0 {
+                    num.sqrt()
+                } else {
+                    (num / den).sqrt()
+                };
+                assert!(
+                    dist < CHANGE_REL_TOL,
+                    "{algo}: {name}: change differs by {dist:.2e}"
+                );
             }
         }
     }

@@ -1,0 +1,458 @@
+//! One fused dfdx tape op per dense layer, its products computed by `gemm` 0.19.
+//!
+//! dfdx 0.13 records a layer `relu(x W + b)` as four tape nodes (product, broadcast,
+//! sum, ReLU), each with its own output tensor and element-wise pass, and computes its
+//! products with `gemm` 0.15, whose kernels stop at AVX2. [`linear`] records the layer
+//! as one node:
+//!
+//! ```text
+//! forward    Y = act(X W + b)                    act = ReLU or the identity
+//! backward   G = dY * 1[Y > 0]                   (dY itself without ReLU)
+//!            db += sum_rows G,   dW += X^T G,    dX += G W^T
+//! ```
+//!
+//! and each product goes to `gemm` 0.19 with its `x86-v4` (AVX-512) kernels, picked at
+//! run time by CPU detection. Gradients nobody reads are skipped: `dW` and `db` when the
+//! parameters are frozen (the actor's pass through a critic), `dX` when the caller says
+//! the input needs none (a network's own input).
+//!
+//! [`with_kernels`] selects what computes the products on this thread: [`Kernels::Fast`]
+//! (the default), [`Kernels::Gemm015`] (the fused op on dfdx's own `gemm` with dfdx's
+//! order of every sum, so bit-identical to dfdx; its tests rest on that) or
+//! [`Kernels::Dfdx`] (dfdx's four ops themselves: the reference step).
+
+use super::nets::Mat;
+use dfdx::prelude::*;
+use std::cell::{Cell, RefCell};
+
+/// What computes a dense layer (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernels {
+    /// The fused op, products by `gemm` 0.19 (AVX-512 where the CPU has it).
+    Fast,
+    /// The fused op, products by `gemm` 0.15 exactly as dfdx calls it.
+    Gemm015,
+    /// dfdx's own `matmul`, broadcast sum and `relu`.
+    Dfdx,
+}
+
+thread_local! {
+    static KERNELS: Cell<Kernels> = const { Cell::new(Kernels::Fast) };
+    /// Scratch copies of an op's operands (dfdx 0.13 gives no slice of a tensor's
+    /// data), reused across calls.
+    static X_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    static W_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    static G_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` with dense layers computed by `kernels` on this thread.
+pub fn with_kernels<R>(kernels: Kernels, f: impl FnOnce() -> R) -> R {
+    struct Restore(Kernels);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            KERNELS.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(KERNELS.with(|c| c.replace(kernels)));
+    f()
+}
+
+/// A row-major `rows x cols` matrix or a transposed view of one, as element strides.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct View<'a> {
+    data: &'a [f32],
+    /// `(row, column)` strides.
+    strides: (usize, usize),
+}
+
+impl<'a> View<'a> {
+    pub(crate) fn rows(data: &'a [f32], cols: usize) -> View<'a> {
+        View {
+            data,
+            strides: (cols, 1),
+        }
+    }
+    /// The transpose of the row-major `data` with `cols` columns.
+    fn transposed(data: &'a [f32], cols: usize) -> View<'a> {
+        View {
+            data,
+            strides: (1, cols),
+        }
+    }
+}
+
+/// `dst (m x n) = [dst +] a (m x k) b (k x n)` with the given kernels.
+pub(crate) fn gemm(
+    kernels: Kernels,
+    (m, k, n): (usize, usize, usize),
+    dst: &mut [f32],
+    accumulate: bool,
+    a: View,
+    b: View,
+) {
+    assert_eq!(dst.len(), m * n);
+    let reach = |v: View, r: usize, c: usize| {
+        r == 0 || c == 0 || (r - 1) * v.strides.0 + (c - 1) * v.strides.1 < v.data.len()
+    };
+    assert!(reach(a, m, k) && reach(b, k, n));
+    let (a_rs, a_cs) = (a.strides.0 as isize, a.strides.1 as isize);
+    let (b_rs, b_cs) = (b.strides.0 as isize, b.strides.1 as isize);
+    let beta = if accumulate { 1.0 } else { 0.0 };
+    // SAFETY: the asserts keep every index the strides reach inside the slices; dst is
+    // row-major m x n and borrowed mutably, so nothing aliases it.
+    unsafe {
+        match kernels {
+            Kernels::Fast => {
+                let par = match rayon::current_num_threads() {
+                    1 => gemm19::Parallelism::None,
+                    t => gemm19::Parallelism::Rayon(t),
+                };
+                gemm19::gemm(
+                    m,
+                    n,
+                    k,
+                    dst.as_mut_ptr(),
+                    1,
+                    n as isize,
+                    accumulate,
+                    a.data.as_ptr(),
+                    a_cs,
+                    a_rs,
+                    b.data.as_ptr(),
+                    b_cs,
+                    b_rs,
+                    beta,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    par,
+                )
+            }
+            Kernels::Gemm015 | Kernels::Dfdx => gemm::gemm(
+                m,
+                n,
+                k,
+                dst.as_mut_ptr(),
+                1,
+                n as isize,
+                accumulate,
+                a.data.as_ptr(),
+                a_cs,
+                a_rs,
+                b.data.as_ptr(),
+                b_cs,
+                b_rs,
+                beta,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::Rayon(rayon::current_num_threads()),
+            ),
+        }
+    }
+}
+
+/// Copies `t`'s data into `buf`, resized to fit.
+fn read_into(t: &Mat, buf: &mut Vec<f32>) {
+    let (r, c) = *t.shape();
+    buf.resize(r * c, 0.0);
+    t.copy_into(buf);
+}
+
+/// dfdx's four ops: `relu?(x W + broadcast(b))`.
+fn linear_dfdx<T, R>(x: Mat<T>, w: Mat<R>, b: Mat<R>, relu: bool) -> Mat<T>
+where
+    T: Tape<f32, Cpu> + Merge<R>,
+    R: Tape<f32, Cpu>,
+{
+    let n = x.shape().0;
+    let out = w.shape().1;
+    let b = b
+        .reshape_like(&(out,))
+        .broadcast_like::<_, Axis<0>>(&(n, out));
+    let y = x.matmul(w) + b;
+    if relu {
+        y.relu()
+    } else {
+        y
+    }
+}
+
+/// The dense layer `act(x W + b)` (`x: n x k`, `W: k x m`, `b: 1 x m`) as one tape op;
+/// see the module doc. Parameters carrying a tape get `dW` and `db`; `x` gets `dX` when
+/// it carries a tape and `input_grad` is set.
+pub fn linear<T, R>(x: Mat<T>, w: Mat<R>, b: Mat<R>, relu: bool, input_grad: bool) -> Mat<T>
+where
+    T: Tape<f32, Cpu> + Merge<R>,
+    R: Tape<f32, Cpu>,
+{
+    let kernels = KERNELS.with(Cell::get);
+    if kernels == Kernels::Dfdx {
+        return linear_dfdx(x, w, b, relu);
+    }
+    let (n, k) = *x.shape();
+    let m = w.shape().1;
+    assert_eq!(w.shape().0, k, "layer input size");
+    assert_eq!(*b.shape(), (1, m), "bias shape");
+    let (x, x_tape) = x.split_tape();
+    let (w, w_tape) = w.split_tape();
+    let (b, b_tape) = b.split_tape();
+
+    // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
+    let mut y = vec![0.0f32; n * m];
+    let mut bias = vec![0.0f32; m];
+    b.copy_into(&mut bias);
+    X_BUF.with(|xb| {
+        W_BUF.with(|wb| {
+            let (xb, wb) = (&mut *xb.borrow_mut(), &mut *wb.borrow_mut());
+            read_into(&x, xb);
+            read_into(&w, wb);
+            gemm(
+                kernels,
+                (n, k, m),
+                &mut y,
+                false,
+                View::rows(xb, k),
+                View::rows(wb, m),
+            );
+        })
+    });
+    for row in y.chunks_exact_mut(m) {
+        for (v, bj) in row.iter_mut().zip(&bias) {
+            *v += bj;
+            if relu {
+                *v = v.max(0.0);
+            }
+        }
+    }
+    let y = x.device().tensor_from_vec(y, (n, m));
+
+    let mut tape = x_tape.merge(w_tape).merge(b_tape);
+    let param_grads = R::OWNS_TAPE;
+    let x_grad = T::OWNS_TAPE && input_grad;
+    if param_grads || x_grad {
+        let y_key = y.clone();
+        tape.add_backward_op(move |grads| {
+            G_BUF.with(|gb| -> Result<(), CpuError> {
+                let g = &mut *gb.borrow_mut();
+                // G = 0 + dY where Y > 0 (dfdx's ReLU then sum backward, -0 made +0).
+                let dy = grads.get_or_alloc_mut(&y_key)?;
+                g.clear();
+                if relu {
+                    W_BUF.with(|yb| {
+                        let yv = &mut *yb.borrow_mut();
+                        read_into(&y_key, yv);
+                        g.extend(dy.iter().zip(yv.iter()).map(|(d, v)| {
+                            if *v > 0.0 {
+                                0.0 + d
+                            } else {
+                                0.0
+                            }
+                        }));
+                    });
+                } else {
+                    g.extend(dy.iter().map(|d| 0.0 + d));
+                }
+                if param_grads {
+                    // db += sum over rows of G, row by row (dfdx's broadcast backward).
+                    let db = grads.get_or_alloc_mut(&b)?;
+                    for row in g.chunks_exact(m) {
+                        for (d, gj) in db.iter_mut().zip(row) {
+                            *d += gj;
+                        }
+                    }
+                    // dW (k x m) += X^T (k x n) G (n x m)
+                    X_BUF.with(|xb| -> Result<(), CpuError> {
+                        let xv = &mut *xb.borrow_mut();
+                        read_into(&x, xv);
+                        let dw = grads.get_or_alloc_mut(&w)?;
+                        gemm(
+                            kernels,
+                            (k, n, m),
+                            dw,
+                            true,
+                            View::transposed(xv, k),
+                            View::rows(g, m),
+                        );
+                        Ok(())
+                    })?;
+                }
+                if x_grad {
+                    // dX (n x k) += G (n x m) W^T (m x k)
+                    W_BUF.with(|wb| -> Result<(), CpuError> {
+                        let wv = &mut *wb.borrow_mut();
+                        read_into(&w, wv);
+                        let dx = grads.get_or_alloc_mut(&x)?;
+                        gemm(
+                            kernels,
+                            (n, m, k),
+                            dx,
+                            true,
+                            View::rows(g, m),
+                            View::transposed(wv, m),
+                        );
+                        Ok(())
+                    })?;
+                }
+                Ok(())
+            })
+        });
+    }
+    y.put_tape(tape)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agents::nets::{device, mat, Traced};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    const SEED: u64 = 3;
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|f| f.to_bits()).collect()
+    }
+
+    /// A layer's output, `dX`, and `(dW, db)` when its parameters were traced.
+    struct LayerGrads {
+        y: Vec<f32>,
+        dx: Vec<f32>,
+        params: Option<(Vec<f32>, Vec<f32>)>,
+    }
+
+    /// Output and every gradient of `sum(layer(x) * C)` for a layer of `n x k -> m`
+    /// under `kernels`, with parameters traced or frozen.
+    fn layer_and_grads(
+        kernels: Kernels,
+        (n, k, m): (usize, usize, usize),
+        relu: bool,
+        traced_params: bool,
+    ) -> LayerGrads {
+        let dev = device();
+        let mut rng = ChaCha8Rng::seed_from_u64(SEED);
+        let mut draw = |len| (0..len).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
+        let (x, w, b, c) = (
+            mat(&dev, draw(n * k), n, k),
+            mat(&dev, draw(k * m), k, m),
+            mat(&dev, draw(m), 1, m),
+            mat(&dev, draw(n * m), n, m),
+        );
+        with_kernels(kernels, || {
+            let xt: Traced = x.clone().traced(Gradients::leaky());
+            let (y, wb) = if traced_params {
+                let (wt, bt) = (
+                    w.clone().traced(Gradients::leaky()),
+                    b.clone().traced(Gradients::leaky()),
+                );
+                (linear(xt, wt, bt, relu, true), true)
+            } else {
+                (linear(xt, w.clone(), b.clone(), relu, true), false)
+            };
+            let yv = y.retaped::<NoneTape>().as_vec();
+            let grads = (y * c.clone()).sum::<(), _>().backward();
+            let gx = grads.get(&x).as_vec();
+            let gp = wb.then(|| (grads.get(&w).as_vec(), grads.get(&b).as_vec()));
+            LayerGrads {
+                y: yv,
+                dx: gx,
+                params: gp,
+            }
+        })
+    }
+
+    #[test]
+    fn fused_layer_on_gemm_0_15_is_bit_identical_to_dfdx_ops() {
+        for (shape, relu, traced) in [
+            ((37, 300, 23), true, true),
+            ((37, 300, 23), false, true),
+            ((64, 14, 512), true, false),
+            ((5, 512, 1), false, true),
+        ] {
+            let ours = layer_and_grads(Kernels::Gemm015, shape, relu, traced);
+            let dfdx = layer_and_grads(Kernels::Dfdx, shape, relu, traced);
+            assert_eq!(bits(&ours.y), bits(&dfdx.y), "{shape:?} output");
+            assert_eq!(bits(&ours.dx), bits(&dfdx.dx), "{shape:?} dX");
+            assert_eq!(ours.params.is_some(), traced);
+            if let (Some((w1, b1)), Some((w2, b2))) = (&ours.params, &dfdx.params) {
+                assert_eq!(bits(w1), bits(w2), "{shape:?} dW");
+                assert_eq!(bits(b1), bits(b2), "{shape:?} db");
+            }
+            assert!(ours.dx.iter().any(|g| *g != 0.0));
+        }
+    }
+
+    /// Relative Frobenius distance `|a - b| / |b|`.
+    fn rel_dist(a: &[f32], b: &[f32]) -> f64 {
+        let num: f64 = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
+            .sum();
+        let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
+        (num / den).sqrt()
+    }
+
+    /// The fast kernels sum in another order; with inputs in [-1, 1] and sums of up to
+    /// 512 terms, f32 rounding keeps them within 1e-5 of gemm 0.15 relative to the norm.
+    const FAST_REL_TOL: f64 = 1e-5;
+
+    #[test]
+    fn fused_layer_on_gemm_0_19_agrees_with_dfdx_to_rounding() {
+        for shape in [
+            (256, 14, 512),
+            (256, 512, 512),
+            (256, 512, 1),
+            (100, 400, 300),
+        ] {
+            let ours = layer_and_grads(Kernels::Fast, shape, true, true);
+            let dfdx = layer_and_grads(Kernels::Dfdx, shape, true, true);
+            assert!(
+                rel_dist(&ours.y, &dfdx.y) < FAST_REL_TOL,
+                "{shape:?} output"
+            );
+            assert!(rel_dist(&ours.dx, &dfdx.dx) < FAST_REL_TOL, "{shape:?} dX");
+            let ((w1, b1), (w2, b2)) = (ours.params.unwrap(), dfdx.params.unwrap());
+            assert!(rel_dist(&w1, &w2) < FAST_REL_TOL, "{shape:?} dW");
+            assert!(rel_dist(&b1, &b2) < FAST_REL_TOL, "{shape:?} db");
+        }
+    }
+
+    #[test]
+    fn frozen_parameters_get_no_gradient_and_inputs_still_do() {
+        let dev = device();
+        let x = mat(&dev, vec![1.0, 2.0, 3.0, 4.0], 2, 2);
+        let w = mat(&dev, vec![1.0, 0.0, -1.0, 2.0], 2, 2);
+        let b = mat(&dev, vec![0.5, -10.0], 1, 2);
+        let xt: Traced = x.clone().traced(Gradients::leaky());
+        // Y = relu(X W + b) = relu([[-1 + .5, 4 - 10], [-1 + .5, 8 - 10]]) = 0: no gradient
+        // passes; without ReLU every entry of dY = 1 reaches dX = 1 W^T.
+        let y = linear(xt, w.clone(), b.clone(), false, true);
+        let grads = y.sum::<(), _>().backward();
+        assert_eq!(grads.get(&x).as_vec(), vec![1.0, 1.0, 1.0, 1.0]);
+        assert!(std::panic::catch_unwind(|| grads.get(&w)).is_err());
+        let xt: Traced = x.clone().traced(Gradients::leaky());
+        let y = linear(xt, w.clone(), b, true, true);
+        assert_eq!(y.retaped::<NoneTape>().as_vec(), vec![0.0; 4]);
+        let grads = y.sum::<(), _>().backward();
+        assert_eq!(grads.get(&x).as_vec(), vec![0.0; 4]);
+    }
+
+    #[test]
+    fn an_input_marked_gradient_free_gets_none() {
+        let dev = device();
+        let x = mat(&dev, vec![1.0, 2.0], 1, 2);
+        let w = mat(&dev, vec![1.0, 2.0], 2, 1);
+        let b = mat(&dev, vec![0.0], 1, 1);
+        let xt: Traced = x.clone().traced(Gradients::leaky());
+        let wt = w.clone().traced(Gradients::leaky());
+        let bt = b.clone().traced(Gradients::leaky());
+        let grads = linear(xt, wt, bt, false, false).sum::<(), _>().backward();
+        // dW = X^T = (1, 2), db = 1; dX not computed.
+        assert_eq!(grads.get(&w).as_vec(), vec![1.0, 2.0]);
+        assert_eq!(grads.get(&b).as_vec(), vec![1.0]);
+        assert!(std::panic::catch_unwind(|| grads.get(&x)).is_err());
+    }
+}
