@@ -60,21 +60,16 @@ impl Adam {
     pub fn step_slice(&mut self, j: usize, bc: (f32, f32), p: &mut [f32], g: &[f32]) {
         let (m, v) = (&mut self.m[j], &mut self.v[j]);
         assert!(p.len() == g.len() && m.len() == g.len() && v.len() == g.len());
-        let (b1, b2, lr, eps) = (self.beta1, self.beta2, self.lr, self.eps);
-        let (bc1, bc2) = bc;
-        // Element by element, each with the same operations in the same order whatever
-        // the loop shape (zipped so that the compiler can vectorise it).
-        for (((p, &gi), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-            *m = b1 * *m + (1.0 - b1) * gi;
-            *v = b2 * *v + (1.0 - b2) * gi * gi;
-            let m_hat = *m / bc1;
-            let v_hat = *v / bc2;
-            *p -= lr * m_hat / (v_hat.sqrt() + eps);
+        let hyper = (self.beta1, self.beta2, self.lr, self.eps);
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            unsafe { adam_avx512(hyper, bc, p, g, m, v) };
+            return;
         }
+        adam_elementwise(hyper, bc, p, g, m, v);
     }
 
-    /// [`Adam::step_slice`] on a tensor: its data is copied out, updated and copied
-    /// back through a buffer reused across calls.
     pub fn step_param(&mut self, j: usize, bc: (f32, f32), p: &mut Mat, g: &[f32]) {
         SCRATCH.with(|s| {
             let mut buf = s.borrow_mut();
@@ -104,6 +99,43 @@ impl Adam {
             self.step_param(j, bc, p, g);
         }
     }
+}
+
+/// Adam's element-wise update. Each element's arithmetic is the same whatever vector
+/// width the compiler picks (no sum is reordered), so [`adam_avx512`] gives the same bits.
+#[inline(always)]
+fn adam_elementwise(
+    (b1, b2, lr, eps): (f32, f32, f32, f32),
+    (bc1, bc2): (f32, f32),
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    for (((p, &gi), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        *m = b1 * *m + (1.0 - b1) * gi;
+        *v = b2 * *v + (1.0 - b2) * gi * gi;
+        let m_hat = *m / bc1;
+        let v_hat = *v / bc2;
+        *p -= lr * m_hat / (v_hat.sqrt() + eps);
+    }
+}
+
+/// [`adam_elementwise`] compiled for AVX-512 (16 lanes instead of SSE2's 4).
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adam_avx512(
+    hyper: (f32, f32, f32, f32),
+    bc: (f32, f32),
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    adam_elementwise(hyper, bc, p, g, m, v)
 }
 
 thread_local! {

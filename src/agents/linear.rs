@@ -42,6 +42,7 @@ thread_local! {
     /// data), reused across calls.
     static X_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
     static W_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// The masked output gradient of the backward pass.
     static G_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
@@ -91,6 +92,33 @@ pub(crate) fn gemm(
     b: View,
 ) {
     assert_eq!(dst.len(), m * n);
+    // SAFETY: dst holds m x n initialised elements, borrowed mutably.
+    unsafe { gemm_raw(kernels, (m, k, n), dst.as_mut_ptr(), accumulate, a, b) }
+}
+
+/// `a (m x k) b (k x n)` into a new row-major vector, written without zeroing it first.
+fn product(kernels: Kernels, (m, k, n): (usize, usize, usize), a: View, b: View) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::with_capacity(m * n);
+    // SAFETY: without accumulation gemm writes every element of the m x n destination
+    // and reads none, so all m * n elements are initialised before the length is set.
+    unsafe {
+        gemm_raw(kernels, (m, k, n), out.as_mut_ptr(), false, a, b);
+        out.set_len(m * n);
+    }
+    out
+}
+
+/// # Safety
+/// `dst` must be valid for writes of `m * n` elements (and reads, when `accumulate`),
+/// and alias neither operand.
+unsafe fn gemm_raw(
+    kernels: Kernels,
+    (m, k, n): (usize, usize, usize),
+    dst: *mut f32,
+    accumulate: bool,
+    a: View,
+    b: View,
+) {
     let reach = |v: View, r: usize, c: usize| {
         r == 0 || c == 0 || (r - 1) * v.strides.0 + (c - 1) * v.strides.1 < v.data.len()
     };
@@ -98,8 +126,8 @@ pub(crate) fn gemm(
     let (a_rs, a_cs) = (a.strides.0 as isize, a.strides.1 as isize);
     let (b_rs, b_cs) = (b.strides.0 as isize, b.strides.1 as isize);
     let beta = if accumulate { 1.0 } else { 0.0 };
-    // SAFETY: the asserts keep every index the strides reach inside the slices; dst is
-    // row-major m x n and borrowed mutably, so nothing aliases it.
+    // SAFETY: the assert keeps every index the strides reach inside the operands; the
+    // caller vouches for dst.
     unsafe {
         match kernels {
             Kernels::Fast => {
@@ -111,7 +139,7 @@ pub(crate) fn gemm(
                     m,
                     n,
                     k,
-                    dst.as_mut_ptr(),
+                    dst,
                     1,
                     n as isize,
                     accumulate,
@@ -133,7 +161,7 @@ pub(crate) fn gemm(
                 m,
                 n,
                 k,
-                dst.as_mut_ptr(),
+                dst,
                 1,
                 n as isize,
                 accumulate,
@@ -201,38 +229,39 @@ where
     let (b, b_tape) = b.split_tape();
 
     // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
-    let mut y = vec![0.0f32; n * m];
     let mut bias = vec![0.0f32; m];
     b.copy_into(&mut bias);
-    X_BUF.with(|xb| {
+    let mut y = X_BUF.with(|xb| {
         W_BUF.with(|wb| {
             let (xb, wb) = (&mut *xb.borrow_mut(), &mut *wb.borrow_mut());
             read_into(&x, xb);
             read_into(&w, wb);
-            gemm(
-                kernels,
-                (n, k, m),
-                &mut y,
-                false,
-                View::rows(xb, k),
-                View::rows(wb, m),
-            );
+            product(kernels, (n, k, m), View::rows(xb, k), View::rows(wb, m))
         })
     });
+    let param_grads = R::OWNS_TAPE;
+    let x_grad = T::OWNS_TAPE && input_grad;
+    let backward = param_grads || x_grad;
+    // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
+    let mut open = Vec::new();
+    if relu && backward {
+        open.reserve(n * m);
+    }
     for row in y.chunks_exact_mut(m) {
         for (v, bj) in row.iter_mut().zip(&bias) {
             *v += bj;
             if relu {
                 *v = v.max(0.0);
+                if backward {
+                    open.push(*v > 0.0);
+                }
             }
         }
     }
     let y = x.device().tensor_from_vec(y, (n, m));
 
     let mut tape = x_tape.merge(w_tape).merge(b_tape);
-    let param_grads = R::OWNS_TAPE;
-    let x_grad = T::OWNS_TAPE && input_grad;
-    if param_grads || x_grad {
+    if backward {
         let y_key = y.clone();
         tape.add_backward_op(move |grads| {
             G_BUF.with(|gb| -> Result<(), CpuError> {
@@ -241,17 +270,11 @@ where
                 let dy = grads.get_or_alloc_mut(&y_key)?;
                 g.clear();
                 if relu {
-                    W_BUF.with(|yb| {
-                        let yv = &mut *yb.borrow_mut();
-                        read_into(&y_key, yv);
-                        g.extend(dy.iter().zip(yv.iter()).map(|(d, v)| {
-                            if *v > 0.0 {
-                                0.0 + d
-                            } else {
-                                0.0
-                            }
-                        }));
-                    });
+                    g.extend(
+                        dy.iter()
+                            .zip(&open)
+                            .map(|(d, o)| if *o { 0.0 + d } else { 0.0 }),
+                    );
                 } else {
                     g.extend(dy.iter().map(|d| 0.0 + d));
                 }

@@ -18,12 +18,12 @@ pub type Mat<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
 pub type Traced = Mat<OwnedTape<f32, Cpu>>;
 
 /// The device all networks live on (one per process is enough: `Cpu` is cheap to clone).
-/// Its allocation cache is on: buffers freed by one step are reused by the next
-/// instead of going back to the allocator (what is computed does not change).
+/// dfdx's allocation cache stays off: it keeps every freed buffer for reuse by an
+/// allocation of the same length, including buffers of tensors made from our own
+/// vectors (batches, layer outputs) that no later allocation asks for, so with it on
+/// the cache grew by every step (65 KB a step before the fused layers, 8 MB after).
 pub fn device() -> Cpu {
-    let dev = Cpu::default();
-    dev.enable_cache();
-    dev
+    Cpu::default()
 }
 
 /// A matrix from row-major data.

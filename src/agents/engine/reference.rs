@@ -1,10 +1,9 @@
 //! The plain reference step: [`Engine::update`] as the deep engine first wrote it
 //! (every tensor read through `as_vec`, gradients copied out, Adam and Polyak on copied
-//! vectors, fresh TADD snapshots, dfdx's own `matmul` backward everywhere; its test runs
-//! it without dfdx's allocation cache),
-//! kept verbatim so that tests can check that every
-//! optimisation of the real step computes the same thing: same parameters and batch
-//! in, bit-identical parameters, optimiser states and metrics out.
+//! vectors, fresh TADD snapshots, dfdx's own ops for every layer), kept verbatim so
+//! that tests can check that every optimisation of the real step computes the same
+//! thing: same parameters and batch in, bit-identical parameters, optimiser states and
+//! metrics out on dfdx's own `gemm`, and equal to rounding on the fast kernels.
 
 use super::*;
 
@@ -355,8 +354,6 @@ mod tests {
         spec.batch_size = 32;
         let fast = Engine::new(spec.clone(), 11, low, high, SEED).unwrap();
         let plain = Engine::new(spec, 11, low, high, SEED).unwrap();
-        // The reference allocates every buffer afresh.
-        plain.dev.disable_cache();
         (fast, plain)
     }
 
