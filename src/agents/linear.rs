@@ -189,6 +189,38 @@ fn read_into(t: &Mat, buf: &mut Vec<f32>) {
     t.copy_into(buf);
 }
 
+/// `y[i, j] = act(y[i, j] + b[j])` over the rows of `y`, the sum and `max(., 0)` in
+/// dfdx's order.
+fn add_bias_act(y: &mut [f32], bias: &[f32], relu: bool) {
+    #[inline(always)]
+    fn elementwise(y: &mut [f32], bias: &[f32], relu: bool) {
+        for row in y.chunks_exact_mut(bias.len()) {
+            for (v, bj) in row.iter_mut().zip(bias) {
+                *v += bj;
+                if relu {
+                    *v = v.max(0.0);
+                }
+            }
+        }
+    }
+    /// The same per-element arithmetic at AVX-512's width.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn avx512(y: &mut [f32], bias: &[f32], relu: bool) {
+        elementwise(y, bias, relu)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F, checked just above.
+        unsafe { avx512(y, bias, relu) };
+        return;
+    }
+    elementwise(y, bias, relu)
+}
+
 /// dfdx's four ops: `relu?(x W + broadcast(b))`.
 fn linear_dfdx<T, R>(x: Mat<T>, w: Mat<R>, b: Mat<R>, relu: bool) -> Mat<T>
 where
@@ -242,22 +274,13 @@ where
     let param_grads = R::OWNS_TAPE;
     let x_grad = T::OWNS_TAPE && input_grad;
     let backward = param_grads || x_grad;
+    add_bias_act(&mut y, &bias, relu);
     // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
-    let mut open = Vec::new();
-    if relu && backward {
-        open.reserve(n * m);
-    }
-    for row in y.chunks_exact_mut(m) {
-        for (v, bj) in row.iter_mut().zip(&bias) {
-            *v += bj;
-            if relu {
-                *v = v.max(0.0);
-                if backward {
-                    open.push(*v > 0.0);
-                }
-            }
-        }
-    }
+    let open: Vec<bool> = if relu && backward {
+        y.iter().map(|v| *v > 0.0).collect()
+    } else {
+        Vec::new()
+    };
     let y = x.device().tensor_from_vec(y, (n, m));
 
     let mut tape = x_tape.merge(w_tape).merge(b_tape);
