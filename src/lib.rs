@@ -5,9 +5,10 @@
 //! - [`theory`]: the paper's closed forms; [`montecarlo`]: the estimators that check them.
 //! - [`envs`]: Gymnasium-shaped environments.
 //! - [`plot`]: the figures.
-//! - [`cli`]: the `opac` command line.
+//! - [`cli`]: the `opac` command line; [`alloc_count`]: the counting allocator it runs on.
 
 pub mod agents;
+pub mod alloc_count;
 pub mod cli;
 pub mod envs;
 pub mod experiments;

@@ -218,6 +218,9 @@ pub struct BenchReport {
     pub matmul_gflops_after: f64,
     /// `achieved_gflops / matmul_gflops`.
     pub ceiling_ratio: f64,
+    /// Heap allocations per timed step, when the counting allocator is installed
+    /// ([`crate::alloc_count`]; the `opac` binary installs it).
+    pub allocations_per_step: Option<f64>,
 }
 
 fn median(xs: &mut [f64]) -> f64 {
@@ -318,10 +321,12 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         Duration::ZERO,
         Duration::ZERO,
     );
+    let mut allocations_at_warmup = 0;
     for i in 0..cfg.warmup + cfg.steps {
         let timed = i >= cfg.warmup;
         if i == cfg.warmup {
             phases = PhaseTimes::default();
+            allocations_at_warmup = crate::alloc_count::allocations();
         }
         let start = Instant::now();
         let action = engine.act(&obs, &mut rng);
@@ -355,6 +360,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         }
     }
 
+    let allocations = crate::alloc_count::allocations() - allocations_at_warmup;
     let mut after = matmul_rates(cfg.matmul_size, cfg.matmul_reps - half);
     let matmul_gflops_before = median(&mut before);
     let matmul_gflops_after = if after.is_empty() {
@@ -403,6 +409,8 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         matmul_gflops_before,
         matmul_gflops_after,
         ceiling_ratio: achieved_gflops / matmul_gflops,
+        allocations_per_step: crate::alloc_count::installed()
+            .then(|| allocations as f64 / n.max(1) as f64),
     })
 }
 
@@ -411,7 +419,7 @@ impl BenchReport {
     pub fn table(&self) -> String {
         let g = |f: f64| f / 1e9;
         let m = &self.ms;
-        format!(
+        let table = format!(
             "{algo} on {env} (obs {od}, act {ad}): hidden {hidden:?}, batch {batch}, {critics} critics, \
              policy delay {d}, {threads} thread(s), {steps} steps after {warmup} warm-up\n\
              env steps/s       {sps:.2}\n\
@@ -456,7 +464,12 @@ impl BenchReport {
             mb = self.matmul_gflops_before,
             ma = self.matmul_gflops_after,
             ratio = self.ceiling_ratio,
-        )
+        );
+        let allocs = match self.allocations_per_step {
+            Some(a) => format!("{a:.1}"),
+            None => "not counted (the counting allocator is not installed)".to_string(),
+        };
+        format!("{table}\nheap allocations  {allocs} per step")
     }
 }
 

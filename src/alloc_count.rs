@@ -1,0 +1,56 @@
+//! A counting global allocator: the system allocator plus two relaxed counters, the
+//! number of allocations and the bytes live. The `opac` binary and the steady-state
+//! memory test install it (`#[global_allocator]`); `opac bench` reports allocations per
+//! step from it. Where it is not installed the counters stay at zero
+//! ([`installed`] says which).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering::Relaxed};
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+static LIVE_BYTES: AtomicI64 = AtomicI64::new(0);
+static SEEN: AtomicBool = AtomicBool::new(false);
+
+/// The system allocator, counted.
+pub struct Counting;
+
+// SAFETY: every call is forwarded unchanged to `System`; the counters do not allocate.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count(1, layout.size() as i64);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count(1, layout.size() as i64);
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE_BYTES.fetch_sub(layout.size() as i64, Relaxed);
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count(1, new_size as i64 - layout.size() as i64);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+fn count(allocations: u64, bytes: i64) {
+    ALLOCATIONS.fetch_add(allocations, Relaxed);
+    LIVE_BYTES.fetch_add(bytes, Relaxed);
+    SEEN.store(true, Relaxed);
+}
+
+/// Allocations (and reallocations) so far, over all threads.
+pub fn allocations() -> u64 {
+    ALLOCATIONS.load(Relaxed)
+}
+
+/// Bytes allocated and not yet freed, over all threads.
+pub fn live_bytes() -> i64 {
+    LIVE_BYTES.load(Relaxed)
+}
+
+/// Whether [`Counting`] is this program's allocator (it has counted something).
+pub fn installed() -> bool {
+    SEEN.load(Relaxed)
+}
