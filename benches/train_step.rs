@@ -1,6 +1,7 @@
 //! One training update (`Engine::update`, everything Algorithm 1's inner loop does) of
 //! Table 4's presets on Hopper-v5's shapes (11-D observation, 3-D action in [-1, 1]),
-//! next to the 1024 x 1024 f32 product through the same dfdx path (the ceiling).
+//! next to the 1024 x 1024 f32 product through the layers' kernels (the ceiling) and
+//! through dfdx's own `matmul`.
 //! `opac bench` splits the same step into its parts.
 //!
 //!     RAYON_NUM_THREADS=1 cargo bench --bench train_step
@@ -8,6 +9,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use dfdx::prelude::*;
 use opac::agents::bench::random_replay;
+use opac::agents::linear::{gemm, Kernels, View};
 use opac::agents::nets::{device, mat};
 use opac::agents::spec::{Algo, Spec};
 use opac::agents::Engine;
@@ -36,7 +38,18 @@ fn bench(c: &mut Criterion) {
     let dev = device();
     let n = 1024;
     let mut draw = || (0..n * n).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
-    let (a, b) = (mat(&dev, draw(), n, n), mat(&dev, draw(), n, n));
+    let (a, b): (Vec<f32>, Vec<f32>) = (draw(), draw());
+    let mut out = vec![0.0f32; n * n];
+    c.bench_function(
+        "matmul 1024x1024 f32 (gemm 0.19, the layers' kernels), 2.147 GFLOP",
+        |bch| {
+            bch.iter(|| {
+                let (x, w) = (View::rows(&a, n), View::rows(&b, n));
+                gemm(Kernels::Fast, (n, n, n), &mut out, false, x, w)
+            })
+        },
+    );
+    let (a, b) = (mat(&dev, a, n, n), mat(&dev, b, n, n));
     c.bench_function("matmul 1024x1024 f32 (dfdx), 2.147 GFLOP", |bch| {
         bch.iter(|| a.clone().matmul(b.clone()))
     });

@@ -58,23 +58,24 @@ pub fn with_kernels<R>(kernels: Kernels, f: impl FnOnce() -> R) -> R {
     f()
 }
 
-/// A row-major `rows x cols` matrix or a transposed view of one, as element strides.
+/// An operand of [`gemm`]: a row-major matrix or a transposed view of one, as element
+/// strides.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct View<'a> {
+pub struct View<'a> {
     data: &'a [f32],
     /// `(row, column)` strides.
     strides: (usize, usize),
 }
 
 impl<'a> View<'a> {
-    pub(crate) fn rows(data: &'a [f32], cols: usize) -> View<'a> {
+    pub fn rows(data: &'a [f32], cols: usize) -> View<'a> {
         View {
             data,
             strides: (cols, 1),
         }
     }
     /// The transpose of the row-major `data` with `cols` columns.
-    fn transposed(data: &'a [f32], cols: usize) -> View<'a> {
+    pub fn transposed(data: &'a [f32], cols: usize) -> View<'a> {
         View {
             data,
             strides: (1, cols),
@@ -83,7 +84,7 @@ impl<'a> View<'a> {
 }
 
 /// `dst (m x n) = [dst +] a (m x k) b (k x n)` with the given kernels.
-pub(crate) fn gemm(
+pub fn gemm(
     kernels: Kernels,
     (m, k, n): (usize, usize, usize),
     dst: &mut [f32],
