@@ -14,7 +14,10 @@
 //! and each product goes to `gemm` 0.19 with its `x86-v4` (AVX-512) kernels, picked at
 //! run time by CPU detection. Gradients nobody reads are skipped: `dW` and `db` when the
 //! parameters are frozen (the actor's pass through a critic), `dX` when the caller says
-//! the input needs none (a network's own input).
+//! the input needs none (a network's own input). dfdx 0.13 lends no slice of a tensor's
+//! data, so `X` and `W` are copied out once per op into pooled buffers, which the
+//! backward pass keeps where it needs them; the element-wise passes (bias and ReLU, the
+//! mask, the bias gradient) run at AVX-512's width where the CPU has it.
 //!
 //! [`with_kernels`] selects what computes the products on this thread: [`Kernels::Fast`]
 //! (the default), [`Kernels::Gemm015`] (the fused op on dfdx's own `gemm` with dfdx's
@@ -38,10 +41,8 @@ pub enum Kernels {
 
 thread_local! {
     static KERNELS: Cell<Kernels> = const { Cell::new(Kernels::Fast) };
-    /// Scratch copies of an op's operands (dfdx 0.13 gives no slice of a tensor's
-    /// data), reused across calls.
-    static X_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-    static W_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// Buffers for [`Copied`] operands, returned when dropped.
+    static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
     /// The masked output gradient of the backward pass.
     static G_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
@@ -183,18 +184,106 @@ unsafe fn gemm_raw(
     }
 }
 
-/// Copies `t`'s data into `buf`, resized to fit.
-fn read_into(t: &Mat, buf: &mut Vec<f32>) {
-    let (r, c) = *t.shape();
-    buf.resize(r * c, 0.0);
-    t.copy_into(buf);
+/// Most buffers [`POOL`] keeps (a step of the paper's networks holds about 20 at once).
+const POOL_MAX: usize = 64;
+
+/// A copy of a tensor's data (dfdx 0.13 lends no slice of it) in a buffer taken from
+/// this thread's pool and given back when dropped, so that copies need no fresh
+/// allocation or zeroing once the pool has warmed up.
+struct Copied {
+    buf: Vec<f32>,
+    len: usize,
 }
 
-/// `y[i, j] = act(y[i, j] + b[j])` over the rows of `y`, the sum and `max(., 0)` in
-/// dfdx's order.
-fn add_bias_act(y: &mut [f32], bias: &[f32], relu: bool) {
-    #[inline(always)]
-    fn elementwise(y: &mut [f32], bias: &[f32], relu: bool) {
+impl Copied {
+    fn of(t: &Mat) -> Copied {
+        let (r, c) = *t.shape();
+        let len = r * c;
+        let mut buf = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+        // Grown, never shrunk: zeroes are written only past the largest length so far.
+        if buf.len() < len {
+            buf.resize(len, 0.0);
+        }
+        t.copy_into(&mut buf[..len]);
+        Copied { buf, len }
+    }
+
+    fn data(&self) -> &[f32] {
+        &self.buf[..self.len]
+    }
+}
+
+impl Drop for Copied {
+    fn drop(&mut self) {
+        let buf = std::mem::take(&mut self.buf);
+        // During thread teardown the pool may be gone; the buffer is then just freed.
+        let _ = POOL.try_with(|p| {
+            let mut p = p.borrow_mut();
+            if p.len() < POOL_MAX {
+                p.push(buf);
+            }
+        });
+    }
+}
+
+/// Runs `f` compiled for AVX-512 when the CPU has it: the same per-element arithmetic
+/// at 16 lanes (no sum is reordered, so the bits are the same).
+macro_rules! elementwise_avx512 {
+    (fn $name:ident($($arg:ident: $ty:ty),*) $body:block) => {
+        fn $name($($arg: $ty),*) {
+            #[inline(always)]
+            fn plain($($arg: $ty),*) $body
+            /// # Safety
+            /// The CPU must support AVX-512F.
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f")]
+            unsafe fn avx512($($arg: $ty),*) {
+                plain($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                unsafe { avx512($($arg),*) };
+                return;
+            }
+            plain($($arg),*)
+        }
+    };
+}
+
+elementwise_avx512! {
+    // `g = 0 + dy` where the ReLU was open (all of it without a ReLU), else `0`.
+    fn mask_grad(g: &mut [f32], dy: &[f32], open: Option<&[bool]>) {
+        match open {
+            Some(open) => {
+                for ((g, d), o) in g.iter_mut().zip(dy).zip(open) {
+                    *g = if *o { 0.0 + d } else { 0.0 };
+                }
+            }
+            None => {
+                for (g, d) in g.iter_mut().zip(dy) {
+                    *g = 0.0 + d;
+                }
+            }
+        }
+    }
+}
+
+elementwise_avx512! {
+    // `db[j] += g[i, j]` for each row `i` in order.
+    fn add_row_sums(db: &mut [f32], g: &[f32]) {
+        for row in g.chunks_exact(db.len()) {
+            for (d, gj) in db.iter_mut().zip(row) {
+                *d += gj;
+            }
+        }
+    }
+}
+
+elementwise_avx512! {
+    // `y[i, j] = act(y[i, j] + b[j])` over the rows of `y`, the sum and `max(., 0)` in
+    // dfdx's order.
+    fn add_bias_act(y: &mut [f32], bias: &[f32], relu: bool) {
         for row in y.chunks_exact_mut(bias.len()) {
             for (v, bj) in row.iter_mut().zip(bias) {
                 *v += bj;
@@ -204,22 +293,6 @@ fn add_bias_act(y: &mut [f32], bias: &[f32], relu: bool) {
             }
         }
     }
-    /// The same per-element arithmetic at AVX-512's width.
-    ///
-    /// # Safety
-    /// The CPU must support AVX-512F.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn avx512(y: &mut [f32], bias: &[f32], relu: bool) {
-        elementwise(y, bias, relu)
-    }
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F, checked just above.
-        unsafe { avx512(y, bias, relu) };
-        return;
-    }
-    elementwise(y, bias, relu)
 }
 
 /// dfdx's four ops: `relu?(x W + broadcast(b))`.
@@ -261,20 +334,23 @@ where
     let (w, w_tape) = w.split_tape();
     let (b, b_tape) = b.split_tape();
 
-    // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
-    let mut bias = vec![0.0f32; m];
-    b.copy_into(&mut bias);
-    let mut y = X_BUF.with(|xb| {
-        W_BUF.with(|wb| {
-            let (xb, wb) = (&mut *xb.borrow_mut(), &mut *wb.borrow_mut());
-            read_into(&x, xb);
-            read_into(&w, wb);
-            product(kernels, (n, k, m), View::rows(xb, k), View::rows(wb, m))
-        })
-    });
     let param_grads = R::OWNS_TAPE;
     let x_grad = T::OWNS_TAPE && input_grad;
     let backward = param_grads || x_grad;
+
+    // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
+    let mut bias = vec![0.0f32; m];
+    b.copy_into(&mut bias);
+    let (xv, wv) = (Copied::of(&x), Copied::of(&w));
+    let mut y = product(
+        kernels,
+        (n, k, m),
+        View::rows(xv.data(), k),
+        View::rows(wv.data(), m),
+    );
+    // The backward pass reads X (for dW) and W (for dX): it keeps those copies.
+    let xv = (backward && param_grads).then_some(xv);
+    let wv = (backward && x_grad).then_some(wv);
     add_bias_act(&mut y, &bias, relu);
     // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
     let open: Vec<bool> = if relu && backward {
@@ -292,56 +368,22 @@ where
                 let g = &mut *gb.borrow_mut();
                 // G = 0 + dY where Y > 0 (dfdx's ReLU then sum backward, -0 made +0).
                 let dy = grads.get_or_alloc_mut(&y_key)?;
-                g.clear();
-                if relu {
-                    g.extend(
-                        dy.iter()
-                            .zip(&open)
-                            .map(|(d, o)| if *o { 0.0 + d } else { 0.0 }),
-                    );
-                } else {
-                    g.extend(dy.iter().map(|d| 0.0 + d));
-                }
-                if param_grads {
+                g.resize(n * m, 0.0);
+                mask_grad(g, dy, relu.then_some(&open[..]));
+                if let Some(xv) = &xv {
                     // db += sum over rows of G, row by row (dfdx's broadcast backward).
                     let db = grads.get_or_alloc_mut(&b)?;
-                    for row in g.chunks_exact(m) {
-                        for (d, gj) in db.iter_mut().zip(row) {
-                            *d += gj;
-                        }
-                    }
+                    add_row_sums(db, g);
                     // dW (k x m) += X^T (k x n) G (n x m)
-                    X_BUF.with(|xb| -> Result<(), CpuError> {
-                        let xv = &mut *xb.borrow_mut();
-                        read_into(&x, xv);
-                        let dw = grads.get_or_alloc_mut(&w)?;
-                        gemm(
-                            kernels,
-                            (k, n, m),
-                            dw,
-                            true,
-                            View::transposed(xv, k),
-                            View::rows(g, m),
-                        );
-                        Ok(())
-                    })?;
+                    let dw = grads.get_or_alloc_mut(&w)?;
+                    let (xt, gv) = (View::transposed(xv.data(), k), View::rows(g, m));
+                    gemm(kernels, (k, n, m), dw, true, xt, gv);
                 }
-                if x_grad {
+                if let Some(wv) = &wv {
                     // dX (n x k) += G (n x m) W^T (m x k)
-                    W_BUF.with(|wb| -> Result<(), CpuError> {
-                        let wv = &mut *wb.borrow_mut();
-                        read_into(&w, wv);
-                        let dx = grads.get_or_alloc_mut(&x)?;
-                        gemm(
-                            kernels,
-                            (n, m, k),
-                            dx,
-                            true,
-                            View::rows(g, m),
-                            View::transposed(wv, m),
-                        );
-                        Ok(())
-                    })?;
+                    let dx = grads.get_or_alloc_mut(&x)?;
+                    let (gv, wt) = (View::rows(g, m), View::transposed(wv.data(), m));
+                    gemm(kernels, (n, m, k), dx, true, gv, wt);
                 }
                 Ok(())
             })
