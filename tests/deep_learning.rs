@@ -3,12 +3,13 @@
 //! hyper-parameters reaches 950 on InvertedPendulum-v5 within 30,000 steps.
 //!
 //! Run the long one in release: `cargo test --release --test deep_learning -- --ignored`
-//! (20-30 minutes a seed on two shared vCPUs). Measured with `opac train` and the same
-//! settings (the sweep in `results/reduced/`), evaluation means at steps 5k..30k:
-//! seed 0 55.3, 41.7, 77.6, 45.8, 31.1, 61.6; seed 1 75.8, 69.1, 206, 42.6, 71.5, 1000;
-//! seed 2 51.8, 42.1, 41.6, 42.3, 59.8, 178. Seeds 0 and 2 miss, so this test does not
-//! pass. SAC's preset reaches 1000 by 30,000 steps on all three seeds in the same sweep, and
-//! OPAC's with `--hidden 256,256` (nothing else changed) reaches 1000 on seeds 0 and 2.
+//! (about 10 minutes a seed on the idle two-vCPU machine). Measured with `opac train` and
+//! the same settings on the current engine, evaluation means at steps 5k..30k: seed 0
+//! 55.9, 44.4, 68.0, 44.4, 31.1, 1000; seed 1 77.4, 65.4, 73.9, 47.8, 57.7, 1000; seed 2
+//! 50.3, 41.6, 47.4, 42.0, 62.3, 178. Seed 2 misses, so this test does not pass. (Before the
+//! fused layers, whose products round differently, seeds 0 and 2 missed: 61.6 and 178 at
+//! 30k.) SAC's preset reaches 1000 by 30,000 steps on all three seeds (`results/reduced/`),
+//! and OPAC's with `--hidden 256,256` (nothing else changed) reached 1000 on seeds 0 and 2.
 
 use opac::agents::spec::{Algo, Spec};
 use opac::agents::train::{read_eval, RunConfig, RunOptions, Trainer};
@@ -80,7 +81,7 @@ const PENDULUM_STEPS: usize = 30_000;
 const PENDULUM_TARGET: f64 = 950.0;
 
 #[test]
-#[ignore = "paper hyper-parameters, 30,000 steps a seed: 20-30 min a seed in release"]
+#[ignore = "paper hyper-parameters, 30,000 steps a seed: about 10 min a seed in release"]
 fn opac_reaches_950_on_inverted_pendulum_within_30k_steps() {
     for seed in PENDULUM_SEEDS {
         let mut cfg = RunConfig::new(
