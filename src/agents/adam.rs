@@ -70,6 +70,8 @@ impl Adam {
         adam_elementwise(hyper, bc, p, g, m, v);
     }
 
+    /// [`Adam::step_slice`] on a tensor: its data is copied out, updated and copied
+    /// back through a buffer reused across calls.
     pub fn step_param(&mut self, j: usize, bc: (f32, f32), p: &mut Mat, g: &[f32]) {
         SCRATCH.with(|s| {
             let mut buf = s.borrow_mut();
@@ -101,8 +103,9 @@ impl Adam {
     }
 }
 
-/// Adam's element-wise update. Each element's arithmetic is the same whatever vector
-/// width the compiler picks (no sum is reordered), so [`adam_avx512`] gives the same bits.
+/// Adam's element-wise update, zipped so that the compiler can vectorise it. Each
+/// element's arithmetic is the same whatever the vector width (no sum is reordered), so
+/// [`adam_avx512`] gives the same bits.
 #[inline(always)]
 fn adam_elementwise(
     (b1, b2, lr, eps): (f32, f32, f32, f32),

@@ -20,8 +20,9 @@ pub type Traced = Mat<OwnedTape<f32, Cpu>>;
 /// The device all networks live on (one per process is enough: `Cpu` is cheap to clone).
 /// dfdx's allocation cache stays off: it keeps every freed buffer for reuse by an
 /// allocation of the same length, including buffers of tensors made from our own
-/// vectors (batches, layer outputs) that no later allocation asks for, so with it on
-/// the cache grew by every step (65 KB a step before the fused layers, 8 MB after).
+/// vectors (batches, layer outputs) that no later allocation asks for; with it on, the
+/// fused layers' outputs grew the process by 8 MB a step (`tests/steady_state_memory.rs`
+/// fails then), and before them it grew by about 65 KB a step.
 pub fn device() -> Cpu {
     Cpu::default()
 }
