@@ -1,5 +1,5 @@
 //! `opac bench` from the outside: bad input is refused with a clear message and a
-//! non-zero exit; `--json` prints one object whose parts add up.
+//! non-zero exit; `--json` prints one object whose parts add up and counts allocations.
 
 use std::process::{Command, Output};
 
@@ -97,5 +97,7 @@ fn json_report_is_one_object_whose_parts_add_up() {
         assert!((f("env_steps_per_s") * f("ms_per_step") / 1e3 - 1.0).abs() < 1e-9);
         assert!((f("ceiling_ratio") - f("achieved_gflops") / f("matmul_gflops")).abs() < 1e-9);
         assert!(f("matmul_gflops") > 0.0 && f("achieved_gflops") > 0.0);
+        // The binary runs on the counting allocator, and an update allocates (dfdx's tape).
+        assert!(f("allocations_per_step") > 0.0, "{text}");
     }
 }
