@@ -9,6 +9,7 @@
 //! Its state is plain `Vec<f32>`s so that checkpoints can store it exactly.
 
 use super::nets::Mat;
+use super::simd::elementwise_avx512;
 use dfdx::shapes::HasShape;
 use serde::{Deserialize, Serialize};
 
@@ -61,12 +62,7 @@ impl Adam {
         let (m, v) = (&mut self.m[j], &mut self.v[j]);
         assert!(p.len() == g.len() && m.len() == g.len() && v.len() == g.len());
         let hyper = (self.beta1, self.beta2, self.lr, self.eps);
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, checked just above.
-            unsafe { adam_avx512(hyper, bc, p, g, m, v) };
-            return;
-        }
+        // At AVX-512's width where the CPU has it, with the same bits.
         adam_elementwise(hyper, bc, p, g, m, v);
     }
 
@@ -103,42 +99,25 @@ impl Adam {
     }
 }
 
-/// Adam's element-wise update, zipped so that the compiler can vectorise it. Each
-/// element's arithmetic is the same whatever the vector width (no sum is reordered), so
-/// [`adam_avx512`] gives the same bits.
-#[inline(always)]
-fn adam_elementwise(
-    (b1, b2, lr, eps): (f32, f32, f32, f32),
-    (bc1, bc2): (f32, f32),
-    p: &mut [f32],
-    g: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    for (((p, &gi), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-        *m = b1 * *m + (1.0 - b1) * gi;
-        *v = b2 * *v + (1.0 - b2) * gi * gi;
-        let m_hat = *m / bc1;
-        let v_hat = *v / bc2;
-        *p -= lr * m_hat / (v_hat.sqrt() + eps);
+elementwise_avx512! {
+    // Adam's element-wise update, zipped so that the compiler can vectorise it.
+    fn adam_elementwise(
+        hyper: (f32, f32, f32, f32),
+        bc: (f32, f32),
+        p: &mut [f32],
+        g: &[f32],
+        m: &mut [f32],
+        v: &mut [f32]
+    ) {
+        let ((b1, b2, lr, eps), (bc1, bc2)) = (hyper, bc);
+        for (((p, &gi), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            *m = b1 * *m + (1.0 - b1) * gi;
+            *v = b2 * *v + (1.0 - b2) * gi * gi;
+            let m_hat = *m / bc1;
+            let v_hat = *v / bc2;
+            *p -= lr * m_hat / (v_hat.sqrt() + eps);
+        }
     }
-}
-
-/// [`adam_elementwise`] compiled for AVX-512 (16 lanes instead of SSE2's 4).
-///
-/// # Safety
-/// The CPU must support AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn adam_avx512(
-    hyper: (f32, f32, f32, f32),
-    bc: (f32, f32),
-    p: &mut [f32],
-    g: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    adam_elementwise(hyper, bc, p, g, m, v)
 }
 
 thread_local! {

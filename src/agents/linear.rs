@@ -25,6 +25,7 @@
 //! [`Kernels::Dfdx`] (dfdx's four ops themselves: the reference step).
 
 use super::nets::Mat;
+use super::simd::elementwise_avx512;
 use dfdx::prelude::*;
 use std::cell::{Cell, RefCell};
 
@@ -224,31 +225,6 @@ impl Drop for Copied {
             }
         });
     }
-}
-
-/// Runs `f` compiled for AVX-512 when the CPU has it: the same per-element arithmetic
-/// at 16 lanes (no sum is reordered, so the bits are the same).
-macro_rules! elementwise_avx512 {
-    (fn $name:ident($($arg:ident: $ty:ty),*) $body:block) => {
-        fn $name($($arg: $ty),*) {
-            #[inline(always)]
-            fn plain($($arg: $ty),*) $body
-            /// # Safety
-            /// The CPU must support AVX-512F.
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx512f")]
-            unsafe fn avx512($($arg: $ty),*) {
-                plain($($arg),*)
-            }
-            #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                unsafe { avx512($($arg),*) };
-                return;
-            }
-            plain($($arg),*)
-        }
-    };
 }
 
 elementwise_avx512! {

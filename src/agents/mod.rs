@@ -59,6 +59,7 @@ pub mod linear;
 pub mod nets;
 pub mod policy;
 pub mod replay;
+mod simd;
 pub mod spec;
 pub mod train;
 
