@@ -17,11 +17,11 @@ pub struct Counting;
 // SAFETY: every call is forwarded unchanged to `System`; the counters do not allocate.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count(1, layout.size() as i64);
+        count(layout.size() as i64);
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count(1, layout.size() as i64);
+        count(layout.size() as i64);
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -29,13 +29,14 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count(1, new_size as i64 - layout.size() as i64);
+        count(new_size as i64 - layout.size() as i64);
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
 
-fn count(allocations: u64, bytes: i64) {
-    ALLOCATIONS.fetch_add(allocations, Relaxed);
+/// One allocation (or reallocation) that changed the live bytes by `bytes`.
+fn count(bytes: i64) {
+    ALLOCATIONS.fetch_add(1, Relaxed);
     LIVE_BYTES.fetch_add(bytes, Relaxed);
     SEEN.store(true, Relaxed);
 }

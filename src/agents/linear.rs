@@ -129,38 +129,10 @@ unsafe fn gemm_raw(
     let (a_rs, a_cs) = (a.strides.0 as isize, a.strides.1 as isize);
     let (b_rs, b_cs) = (b.strides.0 as isize, b.strides.1 as isize);
     let beta = if accumulate { 1.0 } else { 0.0 };
-    // SAFETY: the assert keeps every index the strides reach inside the operands; the
-    // caller vouches for dst.
-    unsafe {
-        match kernels {
-            Kernels::Fast => {
-                let par = match rayon::current_num_threads() {
-                    1 => gemm19::Parallelism::None,
-                    t => gemm19::Parallelism::Rayon(t),
-                };
-                gemm19::gemm(
-                    m,
-                    n,
-                    k,
-                    dst,
-                    1,
-                    n as isize,
-                    accumulate,
-                    a.data.as_ptr(),
-                    a_cs,
-                    a_rs,
-                    b.data.as_ptr(),
-                    b_cs,
-                    b_rs,
-                    beta,
-                    1.0,
-                    false,
-                    false,
-                    false,
-                    par,
-                )
-            }
-            Kernels::Gemm015 | Kernels::Dfdx => gemm::gemm(
+    // Both crates take the same arguments; only the parallelism type differs.
+    macro_rules! call {
+        ($gemm:ident, $parallelism:expr) => {
+            $gemm::gemm(
                 m,
                 n,
                 k,
@@ -179,8 +151,21 @@ unsafe fn gemm_raw(
                 false,
                 false,
                 false,
-                gemm::Parallelism::Rayon(rayon::current_num_threads()),
-            ),
+                $parallelism,
+            )
+        };
+    }
+    // SAFETY: the assert keeps every index the strides reach inside the operands; the
+    // caller vouches for dst.
+    unsafe {
+        match kernels {
+            Kernels::Fast => match rayon::current_num_threads() {
+                1 => call!(gemm19, gemm19::Parallelism::None),
+                t => call!(gemm19, gemm19::Parallelism::Rayon(t)),
+            },
+            Kernels::Gemm015 | Kernels::Dfdx => {
+                call!(gemm, gemm::Parallelism::Rayon(rayon::current_num_threads()))
+            }
         }
     }
 }
@@ -315,8 +300,7 @@ where
     let backward = param_grads || x_grad;
 
     // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
-    let mut bias = vec![0.0f32; m];
-    b.copy_into(&mut bias);
+    let bias = Copied::of(&b);
     let (xv, wv) = (Copied::of(&x), Copied::of(&w));
     let mut y = product(
         kernels,
@@ -327,7 +311,7 @@ where
     // The backward pass reads X (for dW) and W (for dX): it keeps those copies.
     let xv = (backward && param_grads).then_some(xv);
     let wv = (backward && x_grad).then_some(wv);
-    add_bias_act(&mut y, &bias, relu);
+    add_bias_act(&mut y, bias.data(), relu);
     // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
     let open: Vec<bool> = if relu && backward {
         y.iter().map(|v| *v > 0.0).collect()
