@@ -302,6 +302,7 @@ mod tests {
     use super::*;
     use crate::agents::bench::random_replay;
     use crate::agents::linear::{with_kernels, Kernels};
+    use crate::agents::replay::ReplayBuffer;
     use crate::agents::spec::Algo;
 
     /// Updates compared per preset: covers the delayed actor (D = 2) and TADD's
@@ -348,12 +349,24 @@ mod tests {
         ]
     }
 
-    fn engines(algo: Algo, low: &[f64], high: &[f64]) -> (Engine, Engine) {
+    /// The action box of both tests: bounds of three different widths and centres.
+    const LOW: [f64; 3] = [-1.0, -0.4, 0.0];
+    const HIGH: [f64; 3] = [1.0, 0.4, 2.0];
+
+    /// The batches' generator and the replay buffer they are drawn from.
+    fn replay() -> (ChaCha8Rng, ReplayBuffer) {
+        let mut rng = ChaCha8Rng::seed_from_u64(SEED);
+        let replay = random_replay(500, 11, &LOW, &HIGH, &mut rng);
+        (rng, replay)
+    }
+
+    /// The same small engine twice: one to run optimised, one for the reference.
+    fn engines(algo: Algo) -> (Engine, Engine) {
         let mut spec = Spec::preset(algo);
         spec.hidden = vec![64, 48];
         spec.batch_size = 32;
-        let fast = Engine::new(spec.clone(), 11, low, high, SEED).unwrap();
-        let plain = Engine::new(spec, 11, low, high, SEED).unwrap();
+        let fast = Engine::new(spec.clone(), 11, &LOW, &HIGH, SEED).unwrap();
+        let plain = Engine::new(spec, 11, &LOW, &HIGH, SEED).unwrap();
         (fast, plain)
     }
 
@@ -362,11 +375,9 @@ mod tests {
     /// and metrics must be bit-identical to the reference's.
     #[test]
     fn optimised_update_on_gemm_0_15_is_bit_identical_to_the_reference() {
-        let (low, high) = ([-1.0, -0.4, 0.0], [1.0, 0.4, 2.0]);
-        let mut rng = ChaCha8Rng::seed_from_u64(SEED);
-        let replay = random_replay(500, 11, &low, &high, &mut rng);
+        let (mut rng, replay) = replay();
         for algo in Algo::ALL {
-            let (mut fast, mut plain) = engines(algo, &low, &high);
+            let (mut fast, mut plain) = engines(algo);
             assert_same_state(&fast, &plain, "at start");
             for k in 0..UPDATES {
                 let batch = replay.sample(32, &mut rng);
@@ -394,11 +405,9 @@ mod tests {
 
     #[test]
     fn optimised_update_on_the_fast_kernels_matches_the_reference_to_rounding() {
-        let (low, high) = ([-1.0, -0.4, 0.0], [1.0, 0.4, 2.0]);
-        let mut rng = ChaCha8Rng::seed_from_u64(SEED);
-        let replay = random_replay(500, 11, &low, &high, &mut rng);
+        let (mut rng, replay) = replay();
         for algo in Algo::ALL {
-            let (mut fast, mut plain) = engines(algo, &low, &high);
+            let (mut fast, mut plain) = engines(algo);
             let start: Vec<Vec<f32>> = plain
                 .named_params()
                 .iter()
