@@ -8,10 +8,10 @@
 //! 2,500 steps; `opac train` is the same loop with logs, checkpoints and a curve.
 
 use opac::agents::replay::ReplayBuffer;
+use opac::agents::run::collect::{evaluate, Behaviour, Collector};
 use opac::agents::spec::{Algo, Spec};
-use opac::agents::train::{episode_seed, evaluate};
 use opac::agents::Engine;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn main() -> anyhow::Result<()> {
@@ -26,7 +26,9 @@ fn main() -> anyhow::Result<()> {
         .transpose()?
         .unwrap_or(20_000);
     let seed: u64 = args.get(3).map(|s| s.parse()).transpose()?.unwrap_or(0);
-    std::env::set_var("RAYON_NUM_THREADS", "1");
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build_global()?;
 
     // Table 4, OPAC column: 3 critics, mst target, 2 x 512, batch 256, D = 2, tau = 0.005,
     // gamma = 0.99, Adam 3e-4, policy noise N(0, 0.2) clipped to 0.5, exploration N(0, 0.1).
@@ -34,7 +36,7 @@ fn main() -> anyhow::Result<()> {
     // The paper's 10,000 random steps are a third of this short budget; use 5,000.
     spec.random_steps = 5_000;
 
-    let mut env = opac::envs::make(task)?;
+    let env = opac::envs::make(task)?;
     let mut eval_env = opac::envs::make(task)?;
     let (obs_dim, act_dim) = (env.spec().obs_dim, env.spec().act_dim);
     let (low, high) = (env.spec().act_low.clone(), env.spec().act_high.clone());
@@ -46,35 +48,18 @@ fn main() -> anyhow::Result<()> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed + 1);
     let mut sample_rng = ChaCha8Rng::seed_from_u64(seed + 2);
 
-    let mut obs = vec![0.0; obs_dim];
-    let mut next_obs = vec![0.0; obs_dim];
-    let mut episode = 0;
-    env.reset(Some(episode_seed(seed, episode)), &mut obs);
+    // The environment, reset for the first episode.
+    let mut collector = Collector::new(env, seed);
     for t in 1..=total_steps {
-        // a ~ pi_theta(.|s) + eta, eta ~ N(0, 0.1), clipped (uniform for the first steps).
-        let action: Vec<f64> = if t <= spec.random_steps {
-            (0..act_dim)
-                .map(|j| rng.gen_range(low[j]..=high[j]))
-                .collect()
+        // a ~ pi_theta(.|s) + eta, eta ~ N(0, 0.1), clipped (uniform for the first steps);
+        // observe r and s'; store (s, a, r, s', terminated, truncated) in R; at the
+        // episode's end, reset.
+        let behaviour = if t <= spec.random_steps {
+            Behaviour::Uniform
         } else {
-            agent.act(&obs, &mut rng)
+            Behaviour::Policy(&agent)
         };
-        // Observe r and s'; store (s, a, r, s', terminated, truncated) in R.
-        let step = env.step(&action, &mut next_obs)?;
-        replay.push(
-            &obs,
-            &action,
-            step.reward,
-            &next_obs,
-            step.terminated,
-            step.truncated,
-            None,
-        );
-        if step.terminated || step.truncated {
-            episode += 1;
-            env.reset(Some(episode_seed(seed, episode)), &mut next_obs);
-        }
-        std::mem::swap(&mut obs, &mut next_obs);
+        collector.step(behaviour, &mut rng, &mut replay)?;
 
         // Algorithm 1 updates at every t, the random phase included, once R holds a batch.
         if t > spec.learning_starts && replay.len() >= spec.batch_size {

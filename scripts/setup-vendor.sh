@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Fetches MuJoCo 3.17.0's shared library (from the `mujoco` wheel on PyPI) and the
+# Fetches MuJoCo 3.17.0's shared library (from the `mujoco` wheel on the Python package index) and the
 # Gymnasium 1.4.0 task models (from the `gymnasium` wheel) into ./vendor, hash-checked.
 # Idempotent: a second run with everything in place returns at once.
 #
@@ -32,7 +32,7 @@ command -v "$python" >/dev/null || { echo "setup-vendor: needs python3 with pip 
 
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
-echo "setup-vendor: fetching mujoco==$MUJOCO_VERSION and gymnasium==$GYM_VERSION wheels from PyPI" >&2
+echo "setup-vendor: fetching mujoco==$MUJOCO_VERSION and gymnasium==$GYM_VERSION wheels from the Python package index" >&2
 # Fixing the interpreter tag and platform makes pip pick the same file (and so the same hash)
 # whatever Python runs this script.
 "$python" -m pip download --quiet --no-deps --only-binary=:all: \

@@ -1,19 +1,43 @@
 //! `opac`: the paper "Opportunistic Actor-Critic (OPAC) with Clipped Triple Q-learning",
 //! made real and checkable.
 //!
-//! - [`targets`]: the target rules (`min`, `mst`, `mean`, TADD), written once.
-//! - [`theory`]: the paper's closed forms; [`montecarlo`]: the estimators that check them.
-//! - [`envs`]: Gymnasium-shaped environments.
-//! - [`plot`]: the figures.
-//! - [`cli`]: the `opac` command line; [`alloc_count`]: the counting allocator it runs on.
+//! The modules, by layer (each uses only those of its own layer or above it):
+//!
+//! - always (`--no-default-features`):
+//!   - [`targets`]: the target rules (`min`, `mst`, `mean`, TADD), written once and used
+//!     by the tabular learners, the deep engine and the theory checks;
+//!   - [`theory`]: the paper's closed forms; [`montecarlo`]: the estimators that check
+//!     them;
+//!   - [`tabular`]: finite MDPs with exact `Q*` and the tabular learners (Theorem 1);
+//!   - [`plot`]: the figures; [`alloc_count`]: a counting global allocator.
+//! - feature `deep` or `mujoco`: [`envs`], Gymnasium-shaped environments (the toy task;
+//!   with `mujoco`, the six MuJoCo v5 tasks).
+//! - feature `deep`:
+//!   - [`agents`]: the deep engine (OPAC, SAC, TD3, TADD and the ablations), its training
+//!     loop and measurements;
+//!   - [`run_folder`]: the files a run leaves, written by the trainer and read by
+//!     everything else;
+//!   - [`experiments`]: sweeps, Slurm, reports and statistics.
+//! - feature `cli` (default): [`cli`], the `opac` command line, a thin layer over the
+//!   library.
+//!
+//! A theory-only user depends on `opac = { version = "0.1", default-features = false }`.
 
+#![warn(missing_docs)]
+
+#[cfg(feature = "deep")]
 pub mod agents;
 pub mod alloc_count;
+#[cfg(feature = "cli")]
 pub mod cli;
+#[cfg(any(feature = "deep", feature = "mujoco"))]
 pub mod envs;
+#[cfg(feature = "deep")]
 pub mod experiments;
 pub mod montecarlo;
 pub mod plot;
+#[cfg(feature = "deep")]
+pub mod run_folder;
 pub mod tabular;
 pub mod targets;
 pub mod theory;

@@ -32,11 +32,13 @@ pub fn z_for_level(level: f64) -> f64 {
 /// A Monte-Carlo estimate of a mean.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Estimate {
+    /// The sample mean of the statistic.
     pub mean: f64,
     /// Standard error of the mean, `s / sqrt(n)` with the unbiased sample deviation `s`.
     pub std_err: f64,
     /// The 95% interval `mean +- 1.96 std_err`.
     pub ci95: (f64, f64),
+    /// The number of draws `n`.
     pub samples: usize,
 }
 

@@ -24,9 +24,13 @@ fn register_fonts() {
 /// One curve: points, and optionally a band `(lower, upper)` shaded around it.
 #[derive(Debug, Clone, Default)]
 pub struct Series {
+    /// The legend label.
     pub name: String,
+    /// The abscissae.
     pub x: Vec<f64>,
+    /// The ordinates, one per `x`.
     pub y: Vec<f64>,
+    /// The band's lower and upper edges, one per `x` (e.g. one standard deviation).
     pub band: Option<(Vec<f64>, Vec<f64>)>,
     /// Draw markers at the points as well as the line.
     pub markers: bool,
@@ -37,6 +41,7 @@ pub struct Series {
 }
 
 impl Series {
+    /// A plain line through `(x, y)`, with no band or markers.
     pub fn new(name: impl Into<String>, x: Vec<f64>, y: Vec<f64>) -> Self {
         Series {
             name: name.into(),
@@ -46,22 +51,26 @@ impl Series {
         }
     }
 
+    /// Adds a shaded band between `lower` and `upper`.
     pub fn with_band(mut self, lower: Vec<f64>, upper: Vec<f64>) -> Self {
         self.band = Some((lower, upper));
         self
     }
 
+    /// Draws markers at the points as well as the line.
     pub fn with_markers(mut self) -> Self {
         self.markers = true;
         self
     }
 
+    /// Draws markers only, no line.
     pub fn points_only(mut self) -> Self {
         self.markers = true;
         self.points_only = true;
         self
     }
 
+    /// Draws the line dashed.
     pub fn dashed(mut self) -> Self {
         self.dashed = true;
         self
@@ -71,23 +80,36 @@ impl Series {
 /// A chart's title and axis labels (with units where they have them).
 #[derive(Debug, Clone)]
 pub struct Chart<'a> {
+    /// The caption above the plot.
     pub title: &'a str,
+    /// The x axis label.
     pub x_label: &'a str,
+    /// The y axis label.
     pub y_label: &'a str,
     /// Logarithmic y axis (values must be positive).
     pub log_y: bool,
 }
 
+/// Why a figure was not drawn.
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
+    /// No series has a finite point to draw (on a log axis: a positive one).
     #[error("nothing to plot: every series is empty")]
     Empty,
+    /// A series, named here, whose `x`, `y` and band lengths differ.
     #[error("series '{0}' has x and y (or band) of different lengths")]
     Ragged(String),
+    /// A path that ends in neither `.png` nor `.svg`.
     #[error("unsupported figure extension for {0} (use .png or .svg)")]
     Extension(String),
+    /// The plotting backend failed.
     #[error("drawing {path} failed: {message}")]
-    Draw { path: String, message: String },
+    Draw {
+        /// The figure's path.
+        path: String,
+        /// The backend's error.
+        message: String,
+    },
 }
 
 /// Colours that stay apart for up to ten series.

@@ -25,35 +25,60 @@ use std::fmt;
 /// Why a target rule refused its input.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TargetError {
+    /// No values at all (`M = 0`).
     #[error("a target rule needs at least one value, got none")]
     Empty,
+    /// Fewer values than the rule is defined for ([`RuleKind::min_values`]).
     #[error("the {rule} rule needs at least {needed} values, got {got}")]
     TooFewValues {
+        /// The rule that refused.
         rule: RuleKind,
+        /// The fewest values it takes.
         needed: usize,
+        /// The number it was given.
         got: usize,
     },
+    /// TADD's weight `beta` outside `[0, 1]` (or NaN).
     #[error("TADD's beta must lie in [0, 1], got {0}")]
     BetaOutOfRange(f64),
+    /// An input value that is NaN or infinite.
     #[error("value {index} of the target input is not finite ({value})")]
-    NonFinite { index: usize, value: f64 },
+    NonFinite {
+        /// Its position in the input.
+        index: usize,
+        /// The value itself.
+        value: f64,
+    },
+    /// A rule name that parsing a [`RuleKind`] does not know.
     #[error("unknown target rule '{0}' (known: min, mst, mean, tadd)")]
     UnknownRule(String),
+    /// A batch buffer whose length is not `rows * m`, or whose row count differs from
+    /// the output's length.
     #[error("a batch of {len} values does not split into rows of {m}")]
-    RaggedBatch { len: usize, m: usize },
+    RaggedBatch {
+        /// The buffer's length.
+        len: usize,
+        /// The row width (the rule's number of values).
+        m: usize,
+    },
 }
 
 /// The kind of a target rule, without its parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RuleKind {
+    /// [`min`]: Clipped Double Q-learning's rule for M = 2 (Sec. 6.2).
     Min,
+    /// [`mst`]: the mean of the smallest two, Clipped Triple Q-learning (Sec. 6, Eq. 8).
     Mst,
+    /// [`mean`]: the ensemble mean, an ablation.
     Mean,
+    /// [`tadd`]: TADD's convex combination (A.5).
     Tadd,
 }
 
 impl RuleKind {
+    /// Every kind, in the order the CLI and reports list them.
     pub const ALL: [RuleKind; 4] = [RuleKind::Min, RuleKind::Mst, RuleKind::Mean, RuleKind::Tadd];
 
     /// The fewest values the rule is defined for.
@@ -65,6 +90,7 @@ impl RuleKind {
         }
     }
 
+    /// The lowercase name used in JSON, on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             RuleKind::Min => "min",
@@ -120,6 +146,13 @@ fn check_beta(beta: f64) -> Result<(), TargetError> {
 }
 
 /// `min_i q_i` over M >= 1 finite values.
+///
+/// ```
+/// use opac::targets::{min, TargetError};
+///
+/// assert_eq!(min(&[3.0, -1.0, 2.0]), Ok(-1.0));
+/// assert_eq!(min::<f64>(&[]), Err(TargetError::Empty));
+/// ```
 pub fn min<F: Float>(q_t: &[F]) -> Result<F, TargetError> {
     check_input(q_t, RuleKind::Min)?;
     Ok(min_unchecked(q_t))
@@ -127,12 +160,40 @@ pub fn min<F: Float>(q_t: &[F]) -> Result<F, TargetError> {
 
 /// `(q_(1) + q_(2)) / 2`, the mean of the smallest two of M >= 2 finite values
 /// (Clipped Triple Q-learning's rule for M = 3, paper Sec. 6, Eq. 8).
+///
+/// ```
+/// use opac::targets::{mst, RuleKind, TargetError};
+///
+/// // The smallest two of (3, -1, 2) are -1 and 2: (-1 + 2) / 2.
+/// assert_eq!(mst(&[3.0, -1.0, 2.0]), Ok(0.5));
+/// // With M = 2 it is the plain mean; ties keep both copies.
+/// assert_eq!(mst(&[4.0, 2.0]), Ok(3.0));
+/// assert_eq!(mst(&[1.0, 1.0, 5.0]), Ok(1.0));
+/// // Works on f32 as the deep engine uses it.
+/// assert_eq!(mst(&[1.0f32, 3.0, 2.0]), Ok(1.5f32));
+/// // One value is too few, and non-finite values are refused.
+/// assert_eq!(
+///     mst(&[1.0]),
+///     Err(TargetError::TooFewValues { rule: RuleKind::Mst, needed: 2, got: 1 })
+/// );
+/// assert!(matches!(
+///     mst(&[1.0, f64::NAN, 0.0]),
+///     Err(TargetError::NonFinite { index: 1, .. })
+/// ));
+/// ```
 pub fn mst<F: Float>(q_t: &[F]) -> Result<F, TargetError> {
     check_input(q_t, RuleKind::Mst)?;
     Ok(mst_unchecked(q_t))
 }
 
-/// `(1/M) sum_i q_i` over M >= 1 finite values.
+/// `(1/M) sum_i q_i` over M >= 1 finite values (the ablation's rule).
+///
+/// ```
+/// use opac::targets::mean;
+///
+/// assert_eq!(mean(&[3.0, -1.0, 2.0, 0.0]), Ok(1.0));
+/// assert!(mean(&[0.0, f64::INFINITY]).is_err());
+/// ```
 pub fn mean<F: Float>(q_t: &[F]) -> Result<F, TargetError> {
     check_input(q_t, RuleKind::Mean)?;
     Ok(mean_unchecked(q_t))
@@ -144,6 +205,17 @@ pub fn mean<F: Float>(q_t: &[F]) -> Result<F, TargetError> {
 /// `q_t[2..]` holds the estimates of the third critic that TADD averages: either the
 /// third critic's value under its last K target networks (TADD's own form, where the
 /// caller keeps that history), or, with more than three critics, critics 3..M.
+///
+/// ```
+/// use opac::targets::{tadd, TargetError};
+///
+/// // beta = 0.5: 0.5 * min(1, 2) + 0.5 * mean(4, 6) = 0.5 + 2.5.
+/// assert_eq!(tadd(&[1.0, 2.0, 4.0, 6.0], 0.5), Ok(3.0));
+/// // beta = 1 keeps only the clipped pair, beta = 0 only the average.
+/// assert_eq!(tadd(&[3.0, -1.0, 2.0], 1.0), Ok(-1.0));
+/// assert_eq!(tadd(&[3.0, -1.0, 2.0], 0.0), Ok(2.0));
+/// assert_eq!(tadd(&[3.0, -1.0, 2.0], 1.5), Err(TargetError::BetaOutOfRange(1.5)));
+/// ```
 pub fn tadd<F: Float>(q_t: &[F], beta: f64) -> Result<F, TargetError> {
     check_beta(beta)?;
     check_input(q_t, RuleKind::Tadd)?;
@@ -192,16 +264,66 @@ pub fn tadd_unchecked<F: Float>(q_t: &[F], beta: F) -> F {
 
 /// A target rule with its parameters, validated once against the number of values it
 /// will receive, so that [`TargetRule::apply`] can run the unchecked kernel.
+///
+/// Deserialising goes through [`TargetRule::new`], so a JSON file cannot make a rule
+/// that `new` would refuse; the JSON form is `{"kind": "mst", "n_values": 3, "beta": 0.5}`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "RawTargetRule")]
 pub struct TargetRule {
     kind: RuleKind,
     n_values: usize,
     beta: f64,
 }
 
+/// [`TargetRule`]'s fields as they are written, before validation.
+#[derive(Deserialize)]
+struct RawTargetRule {
+    kind: RuleKind,
+    n_values: usize,
+    beta: f64,
+}
+
+impl TryFrom<RawTargetRule> for TargetRule {
+    type Error = TargetError;
+
+    fn try_from(raw: RawTargetRule) -> Result<Self, Self::Error> {
+        TargetRule::new(raw.kind, raw.n_values, raw.beta)
+    }
+}
+
 impl TargetRule {
     /// A rule of `kind` over `n_values` estimates; `beta` is used by TADD only (pass
     /// any value in [0, 1] otherwise).
+    ///
+    /// ```
+    /// use opac::targets::{RuleKind, TargetError, TargetRule};
+    ///
+    /// // OPAC's Clipped Triple Q: mst over three critics.
+    /// let rule = TargetRule::new(RuleKind::Mst, 3, 0.5)?;
+    /// assert_eq!(rule.apply(&[3.0, -1.0, 2.0]), 0.5);
+    /// assert_eq!(rule.to_string(), "mst(M=3)");
+    ///
+    /// // TADD with Table 4's beta = 0.95: 0.95 * min(3, -1) + 0.05 * 2.
+    /// let tadd = TargetRule::new(RuleKind::Tadd, 3, 0.95)?;
+    /// assert!((tadd.apply(&[3.0f64, -1.0, 2.0]) - (-0.85)).abs() < 1e-12);
+    ///
+    /// // A batch of two rows of three.
+    /// let mut out = [0.0; 2];
+    /// rule.apply_rows(&[1.0, 2.0, 3.0, 9.0, -9.0, 0.0], &mut out)?;
+    /// assert_eq!(out, [1.5, -4.5]);
+    ///
+    /// // Refused: mst of one value, TADD of two, beta outside [0, 1].
+    /// assert!(matches!(
+    ///     TargetRule::new(RuleKind::Mst, 1, 0.5),
+    ///     Err(TargetError::TooFewValues { needed: 2, got: 1, .. })
+    /// ));
+    /// assert!(TargetRule::new(RuleKind::Tadd, 2, 0.5).is_err());
+    /// assert_eq!(
+    ///     TargetRule::new(RuleKind::Tadd, 3, 1.5),
+    ///     Err(TargetError::BetaOutOfRange(1.5))
+    /// );
+    /// # Ok::<(), TargetError>(())
+    /// ```
     pub fn new(kind: RuleKind, n_values: usize, beta: f64) -> Result<Self, TargetError> {
         if n_values == 0 {
             return Err(TargetError::Empty);
@@ -221,14 +343,17 @@ impl TargetRule {
         })
     }
 
+    /// The rule's kind.
     pub fn kind(&self) -> RuleKind {
         self.kind
     }
 
+    /// The number M of estimates each row passed to [`TargetRule::apply`] holds.
     pub fn n_values(&self) -> usize {
         self.n_values
     }
 
+    /// TADD's weight of the clipped pair (stored, but unused, for the other kinds).
     pub fn beta(&self) -> f64 {
         self.beta
     }
@@ -236,6 +361,17 @@ impl TargetRule {
     /// The rule's value on one row of `n_values` estimates. Non-finite inputs are not
     /// rejected here (a hot path); the deep engine's divergence guard checks its
     /// targets.
+    ///
+    /// ```
+    /// use opac::targets::{RuleKind, TargetRule};
+    ///
+    /// let q = [3.0, -1.0, 2.0];
+    /// let value = |kind| TargetRule::new(kind, 3, 0.5).unwrap().apply(&q);
+    /// assert_eq!(value(RuleKind::Min), -1.0);
+    /// assert_eq!(value(RuleKind::Mst), 0.5);
+    /// assert_eq!(value(RuleKind::Mean), 4.0 / 3.0);
+    /// assert_eq!(value(RuleKind::Tadd), 0.5 * -1.0 + 0.5 * 2.0);
+    /// ```
     #[inline]
     pub fn apply<F: Float>(&self, q_t: &[F]) -> F {
         debug_assert_eq!(q_t.len(), self.n_values);
@@ -363,5 +499,52 @@ mod tests {
         assert_eq!(out, [1.5, -4.5]);
         assert_eq!(td_target(1.0, 0.99 * (1.0 - 1.0), 5.0), 1.0);
         assert_eq!(td_target(1.0, 0.5, 4.0), 3.0);
+    }
+
+    #[test]
+    fn deserialises_through_validation() {
+        // A valid rule round-trips, and its JSON is exactly the fields as written.
+        let rule = TargetRule::new(RuleKind::Tadd, 3, 0.95).unwrap();
+        let json = serde_json::to_string(&rule).unwrap();
+        assert_eq!(json, r#"{"kind":"tadd","n_values":3,"beta":0.95}"#);
+        assert_eq!(serde_json::from_str::<TargetRule>(&json).unwrap(), rule);
+        for kind in RuleKind::ALL {
+            let rule = TargetRule::new(kind, 4, 0.5).unwrap();
+            let back: TargetRule =
+                serde_json::from_str(&serde_json::to_string(&rule).unwrap()).unwrap();
+            assert_eq!(back, rule);
+        }
+        // Invalid rules are refused with the validation's message.
+        let cases = [
+            (
+                r#"{"kind":"mst","n_values":1,"beta":0.5}"#,
+                TargetError::TooFewValues {
+                    rule: RuleKind::Mst,
+                    needed: 2,
+                    got: 1,
+                },
+            ),
+            (
+                r#"{"kind":"min","n_values":0,"beta":0.5}"#,
+                TargetError::Empty,
+            ),
+            (
+                r#"{"kind":"tadd","n_values":3,"beta":1.5}"#,
+                TargetError::BetaOutOfRange(1.5),
+            ),
+        ];
+        for (json, want) in cases {
+            let err = serde_json::from_str::<TargetRule>(json).unwrap_err();
+            assert!(
+                err.to_string().starts_with(&want.to_string()),
+                "{json}: got '{err}', want '{want}'"
+            );
+        }
+        // Malformed input still fails as before.
+        assert!(serde_json::from_str::<TargetRule>(r#"{"kind":"mst","n_values":3}"#).is_err());
+        assert!(
+            serde_json::from_str::<TargetRule>(r#"{"kind":"median","n_values":3,"beta":0.5}"#)
+                .is_err()
+        );
     }
 }

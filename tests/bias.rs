@@ -5,10 +5,10 @@
 //! files whose means are computed by hand.
 
 use approx::assert_abs_diff_eq;
-use opac::agents::bias::BIAS_HEADER;
-use opac::experiments::bias::{bias_curves, read_run_bias, BIAS_SUMMARY_CSV};
-use opac::experiments::report::{self, ReportOptions};
+use opac::experiments::report::figure2::{bias_curves, read_run_bias, BIAS_SUMMARY_CSV};
+use opac::experiments::report::{analysis, scan, write, ReportOptions};
 use opac::experiments::stats::Bootstrap;
+use opac::run_folder::{BiasRow, LogRow};
 use std::path::{Path, PathBuf};
 
 mod cli_support;
@@ -57,9 +57,9 @@ fn bias_csv_has_one_row_per_state_and_measurement() {
     run_ok(&toy(&out, "600", BIAS));
     let text = read(&out, "bias.csv");
     let mut lines = text.lines();
-    assert_eq!(lines.next(), Some(BIAS_HEADER));
+    assert_eq!(lines.next(), Some(BiasRow::HEADER));
     assert_eq!(
-        BIAS_HEADER,
+        BiasRow::HEADER,
         "step,state,slot,true_q,true_q_std,predicted_q,mean_length"
     );
     let rows: Vec<Vec<f64>> = lines
@@ -182,7 +182,7 @@ fn synthetic_run(root: &Path, label: &str, task: &str, seed: u64, bias: Option<&
     .unwrap();
     std::fs::write(dir.join("config.json"), "{}").unwrap();
     if let Some(rows) = bias {
-        std::fs::write(dir.join("bias.csv"), format!("{BIAS_HEADER}\n{rows}")).unwrap();
+        std::fs::write(dir.join("bias.csv"), format!("{}\n{rows}", BiasRow::HEADER)).unwrap();
     }
 }
 
@@ -206,10 +206,10 @@ fn report_draws_figure_2_from_bias_csv_with_hand_computed_means() {
     synthetic_run(&sweep, "sac", "T1", 0, Some("10,0,1\n"));
 
     assert_eq!(
-        read_run_bias(&sweep.join("opac/T1/seed-0/bias.csv")).unwrap(),
+        read_run_bias(&sweep.join("opac/T1/seed-0")).unwrap(),
         vec![(10, 2.0, 4.0, 2), (20, 5.0, 0.0, 1)]
     );
-    let inv = report::inventory(std::slice::from_ref(&sweep)).unwrap();
+    let inv = scan::inventory(std::slice::from_ref(&sweep)).unwrap();
     let figs = bias_curves(&inv).unwrap();
     assert_eq!(figs.curves.len(), 1);
     assert_eq!(figs.unreadable.len(), 1);
@@ -230,9 +230,9 @@ fn report_draws_figure_2_from_bias_csv_with_hand_computed_means() {
         smooth: 1,
         bootstrap: Bootstrap::new(200, 0.95, 0).unwrap(),
     };
-    let rep = report::analyse(inv, options).unwrap();
+    let rep = analysis::analyse(inv, options).unwrap();
     let out = root.join("out");
-    let written = report::write(&rep, &out).unwrap();
+    let written = write::write(&rep, &out).unwrap();
     for f in ["bias-T1-opac.png", "bias-T1-opac.svg", BIAS_SUMMARY_CSV] {
         assert!(written.contains(&out.join(f)), "{f} not written");
         assert!(std::fs::metadata(out.join(f)).unwrap().len() > 0);
@@ -270,13 +270,13 @@ fn a_report_without_bias_measurements_has_no_figure_2() {
     let root = tmp("report-none");
     let sweep = root.join("sweep");
     synthetic_run(&sweep, "td3", "T1", 0, None);
-    let inv = report::inventory(std::slice::from_ref(&sweep)).unwrap();
+    let inv = scan::inventory(std::slice::from_ref(&sweep)).unwrap();
     let options = ReportOptions {
         smooth: 1,
         bootstrap: Bootstrap::new(200, 0.95, 0).unwrap(),
     };
     let out = root.join("out");
-    report::write(&report::analyse(inv, options).unwrap(), &out).unwrap();
+    write::write(&analysis::analyse(inv, options).unwrap(), &out).unwrap();
     assert!(!out.join(BIAS_SUMMARY_CSV).exists());
     assert!(!read(&out, "report.md").contains("Q-value bias"));
     std::fs::remove_dir_all(&root).unwrap();
@@ -287,10 +287,11 @@ fn a_report_without_bias_measurements_has_no_figure_2() {
 /// must restore everything the step depends on).
 #[test]
 fn a_rollout_from_a_stored_state_replays_its_transition() {
-    use opac::agents::bias::true_q;
+    use opac::agents::measure::q_bias::true_q;
+    use opac::agents::run::trainer::{RunOptions, Trainer};
     use opac::agents::spec::{Algo, Spec};
-    use opac::agents::train::{RunConfig, RunOptions, Trainer};
     use opac::envs::PhysState;
+    use opac::run_folder::RunConfig;
     use rand::SeedableRng;
     for task in ["PointReach-v0", "Hopper-v5"] {
         let out = tmp(&format!("replay-{task}"));
@@ -302,24 +303,21 @@ fn a_rollout_from_a_stored_state_replays_its_transition() {
         cfg.eval_episodes = 1;
         let mut t = Trainer::create(cfg, &out, false).unwrap();
         t.run(&RunOptions::default()).unwrap();
-        let r = &t.replay;
+        let r = t.replay();
         let mut envs: Vec<_> = (0..2).map(|_| opac::envs::make(task).unwrap()).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-        let ad = r.act_dim;
         for slot in (0..r.len()).step_by(7) {
             let (qpos, qvel) = r.phys_state(slot).unwrap();
             let state = PhysState {
                 qpos: qpos.to_vec(),
                 qvel: qvel.to_vec(),
             };
-            let a: Vec<f64> = r.act[slot * ad..(slot + 1) * ad]
-                .iter()
-                .map(|&v| v as f64)
-                .collect();
-            let q = true_q(&t.engine, &mut envs, &state, &a, 1, &mut rng).unwrap();
+            let stored = r.transition(slot).unwrap();
+            let a: Vec<f64> = stored.act.iter().map(|&v| v as f64).collect();
+            let q = true_q(t.engine(), &mut envs, &state, &a, 1, &mut rng).unwrap();
             // The buffer keeps rewards (and actions) in f32.
-            let stored = r.reward[slot] as f64;
-            assert_abs_diff_eq!(q.mean, stored, epsilon = 1e-5 * stored.abs().max(1.0));
+            let reward = stored.reward as f64;
+            assert_abs_diff_eq!(q.mean, reward, epsilon = 1e-5 * reward.abs().max(1.0));
         }
         std::fs::remove_dir_all(&out).unwrap();
     }

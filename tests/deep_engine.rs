@@ -1,11 +1,13 @@
 //! The engine's moving parts: Polyak averaging, the direction of the alpha update, the
 //! divergence guard, and determinism of whole runs.
 
-use opac::agents::nets::{mat, polyak, Mat};
+use opac::agents::nets::polyak;
 use opac::agents::replay::ReplayBuffer;
+use opac::agents::run::trainer::{RunOptions, Trainer};
 use opac::agents::spec::{Algo, Spec};
-use opac::agents::train::{RunConfig, RunOptions, Trainer};
+use opac::agents::tensor::{mat, Mat};
 use opac::agents::{Engine, EngineError};
+use opac::run_folder::RunConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
@@ -52,7 +54,7 @@ fn values(ms: &[&Mat]) -> Vec<Vec<f32>> {
 
 #[test]
 fn polyak_with_tau_one_copies_and_with_tau_zero_changes_nothing() {
-    let dev = opac::agents::nets::device();
+    let dev = opac::agents::tensor::device();
     let online = mat(&dev, vec![1.0, 2.0, 3.0, 4.0], 2, 2);
     let start = vec![-1.0, 0.5, 0.0, 10.0];
     let mut target = mat(&dev, start.clone(), 2, 2);
@@ -71,18 +73,18 @@ fn polyak_with_tau_one_copies_and_with_tau_zero_changes_nothing() {
     for _ in 0..4 {
         e.update(&replay.sample(32, &mut rng)).unwrap();
     }
-    let before = values(&e.critic_targets[0].params());
+    let before = values(&e.critic_targets()[0].params());
     e.polyak_targets(0.0);
-    assert_eq!(values(&e.critic_targets[0].params()), before);
+    assert_eq!(values(&e.critic_targets()[0].params()), before);
     e.polyak_targets(1.0);
-    for (t, o) in e.critic_targets.iter().zip(&e.critics) {
+    for (t, o) in e.critic_targets().iter().zip(e.critics()) {
         assert_eq!(values(&t.params()), values(&o.params()));
     }
-    let at = e.actor_target.as_ref().unwrap();
-    assert_eq!(values(&at.params()), values(&e.actor.params()));
+    let at = e.actor_target().unwrap();
+    assert_eq!(values(&at.params()), values(&e.actor().params()));
     assert_eq!(
-        values(&e.history[0].back().unwrap().params()),
-        values(&e.critics[2].params())
+        values(&e.history()[0].back().unwrap().params()),
+        values(&e.critics()[2].params())
     );
 }
 
@@ -225,16 +227,18 @@ fn stored_physics_states_match_their_observations_and_survive_a_checkpoint() {
         for i in 0..upto {
             let (qpos, qvel) = r.phys_state(i).expect("states stored");
             assert!(qvel.is_empty());
-            for (q, o) in qpos.iter().zip(&r.obs[i * 4..(i + 1) * 4]) {
+            for (q, o) in qpos.iter().zip(r.transition(i).unwrap().obs) {
                 assert!((*q as f32 - o).abs() < 1e-6, "slot {i}: {qpos:?}");
             }
         }
     };
-    check(&t.replay, 300);
+    check(t.replay(), 300);
     let resumed = Trainer::resume(&out).unwrap();
-    assert_eq!(resumed.step, 250);
-    check(&resumed.replay, 250);
-    assert_eq!(resumed.replay.qpos[..250 * 4], t.replay.qpos[..250 * 4]);
+    assert_eq!(resumed.step(), 250);
+    check(resumed.replay(), 250);
+    for i in 0..250 {
+        assert_eq!(resumed.replay().phys_state(i), t.replay().phys_state(i));
+    }
     std::fs::remove_dir_all(&out).unwrap();
 }
 
@@ -243,7 +247,7 @@ fn stored_physics_states_match_their_observations_and_survive_a_checkpoint() {
 #[test]
 fn actor_gradients_match_finite_differences() {
     use dfdx::prelude::*;
-    use opac::agents::policy::{Frozen, Train};
+    use opac::agents::nets::policy::{Frozen, Train};
     const H: f32 = 1e-2;
     for algo in [Algo::Opac, Algo::Sac, Algo::Td3] {
         let mut spec = small(algo);
@@ -259,12 +263,12 @@ fn actor_gradients_match_finite_differences() {
         let kappa_v: Vec<f32> = (0..64)
             .map(|i| ((i * 37 % 17) as f32 - 8.0) / 6.0)
             .collect();
-        let kappa = mat(&opac::agents::nets::device(), kappa_v, 32, 2);
+        let kappa = mat(&opac::agents::tensor::device(), kappa_v, 32, 2);
         let (loss, _) = e.actor_loss::<Train>(&batch.obs, 32, Some(&kappa));
         let grads = loss.backward();
-        let names = e.actor.param_names("actor");
+        let names = e.actor().param_names("actor");
         let tape: Vec<Vec<f32>> = e
-            .actor
+            .actor()
             .params()
             .iter()
             .map(|p| grads.get(*p).as_vec())
@@ -278,19 +282,24 @@ fn actor_gradients_match_finite_differences() {
             .collect();
         assert_eq!(checks.len(), 4);
         for (pi, j) in checks {
-            let loss_at = |e: &mut Engine, delta: f32| -> f64 {
-                let mut params = e.actor.params_mut();
-                let mut v = params[pi].as_vec();
+            // Perturbs the actor's parameter `pi` by `delta` at entry `j`.
+            let nudge = |e: &mut Engine, delta: f32| {
+                let mut named = e.named_params_mut();
+                let (_, p) = named
+                    .iter_mut()
+                    .find(|(n, _)| n == &names[pi])
+                    .expect("the actor's parameter is named");
+                let mut v = p.as_vec();
                 v[j] += delta;
-                params[pi].copy_from(&v);
+                p.copy_from(&v);
+            };
+            let loss_at = |e: &mut Engine, delta: f32| -> f64 {
+                nudge(e, delta);
                 let l = e
                     .actor_loss::<Frozen>(&batch.obs, 32, Some(&kappa))
                     .0
                     .array() as f64;
-                let mut params = e.actor.params_mut();
-                let mut v = params[pi].as_vec();
-                v[j] -= delta;
-                params[pi].copy_from(&v);
+                nudge(e, -delta);
                 l
             };
             let fd = (loss_at(&mut e, H) - loss_at(&mut e, -H)) / (2.0 * H as f64);

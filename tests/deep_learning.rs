@@ -11,8 +11,9 @@
 //! 30k.) SAC's preset reaches 1000 by 30,000 steps on all three seeds (`results/reduced/`),
 //! and OPAC's with `--hidden 256,256` (nothing else changed) reached 1000 on seeds 0 and 2.
 
+use opac::agents::run::trainer::{RunOptions, Trainer};
 use opac::agents::spec::{Algo, Spec};
-use opac::agents::train::{read_eval, RunConfig, RunOptions, Trainer};
+use opac::run_folder::{read_eval, RunConfig};
 use std::path::PathBuf;
 
 /// Seeds of the toy-task runs: each algorithm must learn on each.
@@ -95,14 +96,14 @@ fn opac_reaches_950_on_inverted_pendulum_within_30k_steps() {
         let out = tmp(&format!("pendulum-{seed}"));
         let mut t = Trainer::create(cfg, &out, false).unwrap();
         t.run(&RunOptions::default()).unwrap();
-        let evals = read_eval(&out.join("eval.csv"));
+        let evals = read_eval(&out).unwrap();
         let best = evals
             .iter()
-            .map(|(_, e)| e.mean)
+            .map(|e| e.mean)
             .fold(f64::NEG_INFINITY, f64::max);
         eprintln!(
             "seed {seed}: {:?}",
-            evals.iter().map(|(s, e)| (*s, e.mean)).collect::<Vec<_>>()
+            evals.iter().map(|e| (e.step, e.mean)).collect::<Vec<_>>()
         );
         assert!(
             best >= PENDULUM_TARGET,

@@ -2,8 +2,8 @@
 //! differences of its CDF, and its closed-form gradients through dfdx's tape.
 
 use dfdx::prelude::*;
-use opac::agents::nets::mat;
-use opac::agents::policy::{squashed_gaussian, Bounds};
+use opac::agents::nets::policy::{squashed_gaussian, Bounds};
+use opac::agents::tensor::mat;
 use statrs::distribution::{ContinuousCDF, Normal};
 
 const MU: f32 = 0.3;

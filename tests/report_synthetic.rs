@@ -6,7 +6,8 @@ mod cli_support;
 
 use approx::assert_abs_diff_eq;
 use cli_support::*;
-use opac::experiments::report::{self, Progress, ReportOptions};
+use opac::experiments::report::scan::Progress;
+use opac::experiments::report::{analysis, scan, ReportOptions};
 use opac::experiments::stats::Bootstrap;
 use std::path::Path;
 
@@ -76,10 +77,10 @@ const BOOTSTRAP_SEED: u64 = 3;
 fn tables_curves_and_statistics_match_hand_computation() {
     let s = Scratch::new("report-numbers");
     let (a, b) = synthetic(s.path());
-    let inv = report::inventory(&[a, b]).unwrap();
+    let inv = scan::inventory(&[a, b]).unwrap();
     assert_eq!(inv.runs.len(), 10);
     assert_eq!(inv.missing, vec!["opac/T9/seed-0"]);
-    let r = report::analyse(inv, options(1)).unwrap();
+    let r = analysis::analyse(inv, options(1)).unwrap();
     assert_eq!(r.tasks, vec!["T1", "T2"]);
 
     // Tables 1-3: the maximum of the across-seed mean, and the std at that step.
@@ -141,7 +142,7 @@ fn tables_curves_and_statistics_match_hand_computation() {
     assert!(r.improvements.iter().all(|i| i.task.is_some()));
 
     // What was left out is said.
-    let gaps = report::gaps(&r);
+    let gaps = analysis::gaps(&r);
     assert!(
         gaps.contains(&"missing: opac/T9/seed-0".to_string()),
         "{gaps:?}"
@@ -165,7 +166,7 @@ fn tables_curves_and_statistics_match_hand_computation() {
 fn smoothing_changes_the_curves_not_the_tables() {
     let s = Scratch::new("report-smooth");
     let (a, b) = synthetic(s.path());
-    let r = report::analyse(report::inventory(&[a, b]).unwrap(), options(2)).unwrap();
+    let r = analysis::analyse(scan::inventory(&[a, b]).unwrap(), options(2)).unwrap();
     // Seed curves of b/T1 smoothed over 2: (0, 1, 6), (0, 2, 3), (0, 0, 3).
     let c = &r.curves[&("T1".to_string(), "b".to_string())];
     assert_abs_diff_eq!(c.mean[1], 1.0, epsilon = 1e-12);

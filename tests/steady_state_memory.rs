@@ -7,7 +7,7 @@
 //! closure per recorded op and allocates every tensor it creates; the test prints the
 //! count per update, and `opac bench` reports it for the paper's shapes.
 
-use opac::agents::bench::random_replay;
+use opac::agents::measure::bench::random_replay;
 use opac::agents::replay::Batch;
 use opac::agents::spec::{Algo, Spec};
 use opac::agents::Engine;

@@ -13,13 +13,13 @@ mod common;
 use common::*;
 use opac::montecarlo::{estimate, estimate_rows, fill_uniform, Estimate};
 use opac::targets::{self, RuleKind, TargetRule};
-use opac::theory::bias::{
-    min_bias, min_bias_for_law, mst_bias_for_law, mst_next_minus_min, thm2_mst,
-};
 use opac::theory::entropy::*;
 use opac::theory::errors::*;
 use opac::theory::fig1::{lcb_constant, population_violation_probability, violates_sample_bound};
 use opac::theory::order_stats::{order_stat_mean, uniform_order_stat_mean, ErrorLaw};
+use opac::theory::rule_bias::{
+    min_bias, min_bias_for_law, mst_bias_for_law, mst_next_minus_min, thm2_mst,
+};
 use opac::theory::{ErrorModel, PolicyModel, TaddModel};
 use proptest::prelude::*;
 use rand::Rng;

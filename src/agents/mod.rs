@@ -1,15 +1,21 @@
 //! Deep OPAC (Algorithm 1) with SAC, TD3, TADD and every ablation of Sec. 8.2, from one
 //! engine on dfdx 0.13 (CPU).
 //!
-//! - [`spec`]: the checked [`Spec`] and Table 4's presets.
-//! - [`nets`]: run-time sized MLPs; [`policy`]: the squashed-Gaussian and deterministic
-//!   actors; [`adam`]: the optimiser; [`replay`]: the buffer.
+//! The layers, bottom to top (each uses only those above it in this list):
+//!
+//! - [`spec`]: the checked [`Spec`] and Table 4's presets (no dfdx).
+//! - [`replay`]: the buffer, terminations and time-outs kept apart (no dfdx).
+//! - [`tensor`]: the run-time shaped matrix types on dfdx's CPU device.
+//! - [`kernels`]: the fused dense layer as one tape op, and the AVX-512 passes.
+//! - [`nets`]: run-time sized MLPs; [`nets::policy`]: the squashed-Gaussian and
+//!   deterministic actors; [`nets::adam`]: the optimiser.
 //! - [`engine`]: the agent, `update(batch) -> metrics`, and the pure target function
 //!   [`engine::soft_td_targets`].
-//! - [`train`]: the loop (collect, train, evaluate, log, checkpoint); [`checkpoint`]:
-//!   exact save and restore.
-//! - [`bias`]: Figure 2's Q-bias measurement (`--bias-every`), rollouts from replayed
-//!   physics states against the critics' estimate.
+//! - [`run`]: one environment step ([`run::collect`]), the loop around it (collect,
+//!   train, evaluate, log, checkpoint: [`run::trainer`]) and exact save and restore
+//!   ([`run::checkpoint`]).
+//! - [`measure`]: Figure 2's Q-bias measurement (`--bias-every`, [`measure::q_bias`]) and
+//!   where a training step's time goes (`opac bench`, [`measure::bench`]).
 //!
 //! # Design decisions
 //!
@@ -50,18 +56,14 @@
 //!   actor noise, behaviour noise, replay sampling and episode seeds, so every state
 //!   can be checkpointed and a resumed run equals an uninterrupted one.
 
-pub mod adam;
-pub mod bench;
-pub mod bias;
-pub mod checkpoint;
 pub mod engine;
-pub mod linear;
+pub mod kernels;
+pub mod measure;
 pub mod nets;
-pub mod policy;
 pub mod replay;
-mod simd;
+pub mod run;
 pub mod spec;
-pub mod train;
+pub mod tensor;
 
 pub use engine::{Engine, EngineError, Metrics};
-pub use spec::{Algo, Spec, SpecError};
+pub use spec::{Algo, CheckedSpec, Spec, SpecError};

@@ -16,10 +16,15 @@ use rand_chacha::ChaCha8Rng;
 /// One sampled batch, row-major.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Batch {
+    /// Rows in the batch.
     pub len: usize,
+    /// `s`, `len x obs_dim`.
     pub obs: Vec<f32>,
+    /// `a`, `len x act_dim`.
     pub act: Vec<f32>,
+    /// `r`, one per row.
     pub reward: Vec<f32>,
+    /// `s'`, `len x obs_dim`.
     pub next_obs: Vec<f32>,
     /// 1.0 where the episode terminated at `s'` (no bootstrap), else 0.0.
     pub terminated: Vec<f32>,
@@ -27,28 +32,49 @@ pub struct Batch {
     pub index: Vec<usize>,
 }
 
+/// One stored transition, as the buffer keeps it (in f32).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition<'a> {
+    /// `s`.
+    pub obs: &'a [f32],
+    /// `a`.
+    pub act: &'a [f32],
+    /// `r`.
+    pub reward: f32,
+    /// `s'`.
+    pub next_obs: &'a [f32],
+    /// The task ended at `s'`.
+    pub terminated: bool,
+    /// The time limit cut the episode at `s'`.
+    pub truncated: bool,
+}
+
+/// The buffer: flat ring buffers of one capacity, filled in order and then
+/// overwritten oldest first.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplayBuffer {
-    pub capacity: usize,
-    pub obs_dim: usize,
-    pub act_dim: usize,
+    pub(crate) capacity: usize,
+    pub(crate) obs_dim: usize,
+    pub(crate) act_dim: usize,
     /// `(nq, nv)` when physics states are stored.
-    pub phys_dims: Option<(usize, usize)>,
-    pub obs: Vec<f32>,
-    pub act: Vec<f32>,
-    pub reward: Vec<f32>,
-    pub next_obs: Vec<f32>,
-    pub terminated: Vec<u8>,
-    pub truncated: Vec<u8>,
-    pub qpos: Vec<f64>,
-    pub qvel: Vec<f64>,
+    pub(crate) phys_dims: Option<(usize, usize)>,
+    pub(crate) obs: Vec<f32>,
+    pub(crate) act: Vec<f32>,
+    pub(crate) reward: Vec<f32>,
+    pub(crate) next_obs: Vec<f32>,
+    pub(crate) terminated: Vec<u8>,
+    pub(crate) truncated: Vec<u8>,
+    pub(crate) qpos: Vec<f64>,
+    pub(crate) qvel: Vec<f64>,
     /// Next slot to write.
-    pub pos: usize,
+    pub(crate) pos: usize,
     /// Filled slots.
-    pub len: usize,
+    pub(crate) len: usize,
 }
 
 impl ReplayBuffer {
+    /// An empty buffer of `capacity` transitions, with room for physics states of
+    /// sizes `phys_dims = (nq, nv)` when given. Panics on a zero capacity.
     pub fn new(
         capacity: usize,
         obs_dim: usize,
@@ -75,12 +101,19 @@ impl ReplayBuffer {
         }
     }
 
+    /// Transitions stored.
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// Whether nothing is stored yet.
     pub fn is_empty(&self) -> bool {
         self.len == 0
+    }
+
+    /// Whether each transition's physics state is stored too.
+    pub fn stores_states(&self) -> bool {
+        self.phys_dims.is_some()
     }
 
     /// Bytes the stored transitions need at full capacity.
@@ -168,10 +201,40 @@ impl ReplayBuffer {
         }
     }
 
+    /// `n` transitions drawn uniformly with replacement, as a fresh batch
+    /// ([`ReplayBuffer::sample_into`] reuses one).
     pub fn sample(&self, n: usize, rng: &mut ChaCha8Rng) -> Batch {
         let mut b = Batch::default();
         self.sample_into(n, rng, &mut b);
         b
+    }
+
+    /// Transitions the buffer holds when full.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// The observation's size.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// The action's size.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// The transition in slot `i`, `None` past the filled part.
+    pub fn transition(&self, i: usize) -> Option<Transition<'_>> {
+        let (o, a) = (self.obs_dim, self.act_dim);
+        (i < self.len).then(|| Transition {
+            obs: &self.obs[i * o..(i + 1) * o],
+            act: &self.act[i * a..(i + 1) * a],
+            reward: self.reward[i],
+            next_obs: &self.next_obs[i * o..(i + 1) * o],
+            terminated: self.terminated[i] != 0,
+            truncated: self.truncated[i] != 0,
+        })
     }
 
     /// The stored physics state of slot `i`, when states are stored.

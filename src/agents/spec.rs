@@ -13,15 +13,22 @@ use std::fmt;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
+    /// OPAC: three critics, the `mst` rule, soft targets, the actor through Q_1
+    /// (Algorithm 1).
     Opac,
+    /// SAC (Haarnoja et al. 2018): two critics, `min`, soft targets, no target actor.
     Sac,
+    /// TD3 (Fujimoto et al. 2018): two critics, `min`, a deterministic actor.
     Td3,
+    /// TADD (Wu et al. 2020): three critics and the TADD rule, a deterministic actor.
     Tadd,
 }
 
 impl Algo {
+    /// Every algorithm, in the paper's order.
     pub const ALL: [Algo; 4] = [Algo::Opac, Algo::Sac, Algo::Td3, Algo::Tadd];
 
+    /// The lowercase name, as `--algo` takes it.
     pub fn name(self) -> &'static str {
         match self {
             Algo::Opac => "opac",
@@ -83,64 +90,138 @@ impl std::str::FromStr for ActorQ {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SpecError {
     #[error("unknown algorithm '{0}'; known algorithms: opac, sac, td3, tadd")]
+    /// An `--algo` name that is none of the four.
     UnknownAlgo(String),
     #[error("unknown actor critic choice '{0}'; known: first, min")]
+    /// An actor-critic choice that is neither `first` nor `min`.
     UnknownActorQ(String),
-    #[error("--critics must lie in 1..=10, got {0}")]
+    #[error("critics must lie in 1..=10, got {0}")]
+    /// The ensemble size is outside 1..=10.
     Critics(usize),
     #[error("the {rule} target rule needs at least {needed} critics, got {got}")]
+    /// The target rule needs more critics than there are.
     RuleNeedsCritics {
+        /// The rule.
         rule: RuleKind,
+        /// Its least ensemble size.
         needed: usize,
+        /// The ensemble size given.
         got: usize,
     },
     #[error("the learning rate must be > 0 and finite, got {0}")]
+    /// The learning rate is not positive and finite.
     LearningRate(f64),
     #[error("tau must lie in (0, 1], got {0}")]
+    /// The Polyak rate is outside (0, 1].
     Tau(f64),
     #[error("gamma must lie in [0, 1), got {0}")]
+    /// The discount is outside [0, 1).
     Gamma(f64),
     #[error("{what} must be at least 1, got {got}")]
-    Zero { what: &'static str, got: usize },
-    #[error("--hidden needs at least one layer, each of at least one unit, got {0:?}")]
+    /// A count that must be at least 1 is 0.
+    Zero {
+        /// The field.
+        what: &'static str,
+        /// Its value.
+        got: usize,
+    },
+    #[error("hidden needs at least one layer, each of at least one unit, got {0:?}")]
+    /// No hidden layer, or one of zero units.
     Hidden(Vec<usize>),
     #[error("{what} must be >= 0 and finite, got {got}")]
-    Negative { what: &'static str, got: f64 },
+    /// A scale that must be non-negative and finite is not.
+    Negative {
+        /// The field.
+        what: &'static str,
+        /// Its value.
+        got: f64,
+    },
     #[error("TADD's beta must lie in [0, 1], got {0}")]
+    /// TADD's beta is outside [0, 1].
     Beta(f64),
     #[error("the initial alpha must be > 0 and finite, got {0}")]
+    /// The initial temperature is not positive and finite.
     Alpha(f64),
     #[error("log-std bounds must be finite with min < max, got [{0}, {1}]")]
+    /// The log-std bounds are not finite with min < max.
     LogStd(f64, f64),
     #[error("the replay buffer ({buffer}) must hold at least one batch ({batch})")]
-    BufferSmallerThanBatch { buffer: usize, batch: usize },
+    /// The replay buffer cannot hold one batch.
+    BufferSmallerThanBatch {
+        /// The replay capacity.
+        buffer: usize,
+        /// The batch size.
+        batch: usize,
+    },
+}
+
+impl SpecError {
+    /// The setting the error is about, by its field name in [`Spec`], where it names
+    /// one at the start of its message (the command line puts its flag there).
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            SpecError::Critics(_) => Some("critics"),
+            SpecError::Hidden(_) => Some("hidden"),
+            SpecError::Zero { what, .. } | SpecError::Negative { what, .. } => Some(what),
+            _ => None,
+        }
+    }
+}
+
+/// A [`Spec`] that passed [`Spec::check`]. Its fields are read through `Deref`; it
+/// cannot be changed, so what the engine holds stays valid. To change a setting, take
+/// the [`Spec`] back ([`CheckedSpec::into_spec`]) and check it again.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedSpec(Spec);
+
+impl CheckedSpec {
+    /// The unchecked form, to change and check again.
+    pub fn into_spec(self) -> Spec {
+        self.0
+    }
+}
+
+impl std::ops::Deref for CheckedSpec {
+    type Target = Spec;
+    fn deref(&self) -> &Spec {
+        &self.0
+    }
 }
 
 /// Every hyper-parameter of the engine. Field names are the `opac train` flags.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Spec {
+    /// The algorithm this spec started from (its preset).
     pub algo: Algo,
     /// Number of critics M (Sec. 8.2 ablation: 1 to 10).
     pub critics: usize,
+    /// The target rule over the target critics (Sec. 6: `min`, `mst`, `mean`, TADD).
     pub target_rule: RuleKind,
     /// TADD's weight of the double critics (Table 4: 0.95).
     pub tadd_beta: f64,
     /// TADD's K: the number of past target networks of each extra critic averaged.
     pub tadd_k: usize,
+    /// The actor's kind.
     pub policy: PolicyKind,
     /// A target actor, Polyak-averaged (OPAC, TD3, TADD); SAC samples the online actor.
     pub target_actor: bool,
     /// Soft targets and an entropy term in the actor loss (OPAC, SAC).
     pub entropy: bool,
+    /// Which critic value the actor ascends.
     pub actor_q: ActorQ,
     /// Hidden units per layer (Table 4).
     pub hidden: Vec<usize>,
+    /// Transitions per update (Table 4: 256, TD3/TADD 100).
     pub batch_size: usize,
+    /// Adam's learning rate for every network and for log alpha (Table 4: 3e-4).
     pub lr: f64,
+    /// The discount gamma (Table 4: 0.99).
     pub gamma: f64,
+    /// The Polyak rate tau: `theta' <- tau theta + (1 - tau) theta'` (Table 4: 0.005).
     pub tau: f64,
     /// D: actor, alpha and Polyak updates once every D critic updates.
     pub policy_delay: usize,
+    /// Replay capacity in transitions (Table 4: 1e6).
     pub buffer_size: usize,
     /// Uniformly random actions for the first this many environment steps (Sec. 8:
     /// "purely on an exploratory policy for the first 10,000 time steps").
@@ -165,8 +246,11 @@ pub struct Spec {
     pub auto_alpha: bool,
     /// H_0; `None` = -|A|.
     pub target_entropy: Option<f64>,
+    /// Lower clamp of the Gaussian actor's log-std.
     pub log_std_min: f64,
+    /// Upper clamp of the Gaussian actor's log-std.
     pub log_std_max: f64,
+    /// Rewards are multiplied by this before they enter the targets.
     pub reward_scale: f64,
 }
 
@@ -241,8 +325,9 @@ impl Spec {
         }
     }
 
-    /// Validates every field; the engine only ever sees a checked spec.
-    pub fn check(&self) -> Result<(), SpecError> {
+    /// Validates every field and returns the checked form, the only one the engine
+    /// takes.
+    pub fn check(&self) -> Result<CheckedSpec, SpecError> {
         if !(1..=10).contains(&self.critics) {
             return Err(SpecError::Critics(self.critics));
         }
@@ -263,10 +348,10 @@ impl Spec {
             return Err(SpecError::Gamma(self.gamma));
         }
         for (what, got) in [
-            ("--batch-size", self.batch_size),
-            ("--policy-delay", self.policy_delay),
-            ("--buffer-size", self.buffer_size),
-            ("--tadd-k", self.tadd_k),
+            ("batch_size", self.batch_size),
+            ("policy_delay", self.policy_delay),
+            ("buffer_size", self.buffer_size),
+            ("tadd_k", self.tadd_k),
         ] {
             if got == 0 {
                 return Err(SpecError::Zero { what, got });
@@ -282,10 +367,10 @@ impl Spec {
             return Err(SpecError::Hidden(self.hidden.clone()));
         }
         for (what, got) in [
-            ("--policy-noise", self.policy_noise),
-            ("--noise-clip", self.noise_clip),
-            ("--exploration-noise", self.exploration_noise),
-            ("--reward-scale", self.reward_scale),
+            ("policy_noise", self.policy_noise),
+            ("noise_clip", self.noise_clip),
+            ("exploration_noise", self.exploration_noise),
+            ("reward_scale", self.reward_scale),
         ] {
             if !(got >= 0.0 && got.is_finite()) {
                 return Err(SpecError::Negative { what, got });
@@ -303,7 +388,7 @@ impl Spec {
         {
             return Err(SpecError::LogStd(self.log_std_min, self.log_std_max));
         }
-        Ok(())
+        Ok(CheckedSpec(self.clone()))
     }
 
     /// The number of values each row of the target rule receives: M, or for TADD
@@ -313,15 +398,6 @@ impl Spec {
         match self.target_rule {
             RuleKind::Tadd => 2 + (self.critics - 2) * self.tadd_k,
             _ => self.critics,
-        }
-    }
-
-    /// How many past target networks of each critic past the second are kept (1 unless
-    /// TADD).
-    pub fn history_len(&self) -> usize {
-        match self.target_rule {
-            RuleKind::Tadd => self.tadd_k,
-            _ => 1,
         }
     }
 

@@ -1,10 +1,12 @@
 //! `opac bench`: the training step's throughput, part by part, against the matrix-product
-//! ceiling measured in the same process (see [`crate::agents::bench`]).
+//! ceiling measured in the same process (see [`crate::agents::measure::bench`]).
 
-use crate::agents::bench::{self, BenchConfig};
+use crate::agents::measure::bench::{self, BenchConfig};
 use crate::agents::spec::Algo;
+use crate::cli::flags::with_flag;
 use clap::Args;
 
+/// Flags of `opac bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
     /// Task id whose shapes (and environment step) are used, e.g. Hopper-v5.
@@ -22,6 +24,7 @@ pub struct BenchArgs {
     /// Random transitions in the replay buffer before the first step.
     #[arg(long, default_value_t = 20_000)]
     pub fill: usize,
+    /// Seed of the engine, the environment and the random replay.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Side of the square f32 matrices of the ceiling measurement.
@@ -38,6 +41,7 @@ pub struct BenchArgs {
     pub json: bool,
 }
 
+/// Runs `opac bench`: times a preset's training step and prints the table or JSON.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     let algo: Algo = args.algo.parse()?;
     let cfg = BenchConfig {
@@ -50,10 +54,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         threads: args.threads,
         ..BenchConfig::new(&args.env, algo)
     };
-    cfg.check()?;
+    cfg.check().map_err(|e| {
+        let field = e.field();
+        with_flag(field, e)
+    })?;
     crate::envs::make(&cfg.env)?;
-    // Read by rayon (dfdx's matmul pool) when it first starts, which is after this.
-    std::env::set_var("RAYON_NUM_THREADS", args.threads.to_string());
+    super::train::set_threads(args.threads)?;
     let report = bench::run(&cfg)?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);

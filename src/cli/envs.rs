@@ -11,6 +11,7 @@ use serde_json::{json, Value};
 
 use crate::envs::{make, Env, EnvSpec, Info, PhysState, TASKS};
 
+/// Flags of `opac envs`.
 #[derive(Debug, Args)]
 pub struct EnvsArgs {
     /// One JSON object a line instead of a table.
@@ -18,6 +19,7 @@ pub struct EnvsArgs {
     pub json: bool,
 }
 
+/// Flags of `opac rollout`.
 #[derive(Debug, Args)]
 #[command(group(ArgGroup::new("start").required(true).args(["seed", "init"])))]
 pub struct RolloutArgs {
@@ -38,6 +40,7 @@ pub struct RolloutArgs {
 /// Observations of all tasks are unbounded, as Gymnasium's `Box(-inf, inf)`.
 const OBS_BOUNDS: (&str, &str) = ("-inf", "inf");
 
+/// Runs `opac envs`: lists the tasks.
 pub fn run_envs(args: EnvsArgs) -> anyhow::Result<()> {
     // Load every task first, so a missing model fails before any output.
     let envs = TASKS
@@ -189,6 +192,7 @@ fn quiet_broken_pipe(result: std::io::Result<()>) -> anyhow::Result<()> {
     }
 }
 
+/// Runs `opac rollout`: steps a task through the actions, one JSON line a step.
 pub fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
     let mut env = make(&args.env)?;
     let obs_dim = env.spec().obs_dim;

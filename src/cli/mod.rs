@@ -5,12 +5,14 @@ use clap::{Parser, Subcommand};
 
 pub mod bench;
 pub mod envs;
+pub mod flags;
 pub mod report;
 pub mod sweep;
 pub mod tabular;
 pub mod theory;
 pub mod train;
 
+/// The `opac` command line: one subcommand.
 #[derive(Debug, Parser)]
 #[command(
     name = "opac",
@@ -18,10 +20,12 @@ pub mod train;
     about = "Opportunistic Actor-Critic with Clipped Triple Q-learning"
 )]
 pub struct Cli {
+    /// The subcommand to run.
     #[command(subcommand)]
     pub command: Command,
 }
 
+/// The subcommands, each with its own flags.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Check the paper's closed forms against Monte-Carlo estimates.

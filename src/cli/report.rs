@@ -1,11 +1,12 @@
 //! `opac report`: learning curves, Tables 1-3 and few-seed statistics from sweep folders.
 
 use crate::experiments::plan::{parse_tasks, Variant};
-use crate::experiments::report::{self, ReportOptions};
+use crate::experiments::report::{analysis, scan, write, ReportOptions};
 use crate::experiments::stats::Bootstrap;
 use clap::Args;
 use std::path::PathBuf;
 
+/// Flags of `opac report`.
 #[derive(Debug, Args)]
 pub struct ReportArgs {
     /// Sweep folders (as written by `opac sweep --out`).
@@ -36,6 +37,7 @@ pub struct ReportArgs {
     pub envs: Option<String>,
 }
 
+/// Runs `opac report`: reads the sweep folders and writes the report into `--out`.
 pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     if args.smooth == 0 {
         anyhow::bail!("--smooth must be at least 1 (1 draws the curves unsmoothed)");
@@ -54,7 +56,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
             .collect()
     });
     let tasks = args.envs.as_deref().map(parse_tasks).transpose()?;
-    let mut inventory = report::inventory(&args.dirs)?;
+    let mut inventory = scan::inventory(&args.dirs)?;
     inventory.retain(labels.as_deref(), tasks.as_deref());
     if inventory.runs.is_empty() && inventory.missing.is_empty() {
         anyhow::bail!(
@@ -62,9 +64,9 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
             args.dirs
         );
     }
-    let report = report::analyse(inventory, options)?;
-    let written = report::write(&report, &args.out)?;
-    for gap in report::gaps(&report) {
+    let report = analysis::analyse(inventory, options)?;
+    let written = write::write(&report, &args.out)?;
+    for gap in analysis::gaps(&report) {
         eprintln!("note: {gap}");
     }
     eprintln!(
@@ -73,7 +75,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
         report.tasks.len(),
         written.len(),
         args.out.display(),
-        args.out.join(report::REPORT_MD).display()
+        args.out.join(write::REPORT_MD).display()
     );
     Ok(())
 }

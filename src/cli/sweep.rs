@@ -2,13 +2,15 @@
 //! as a Slurm job array.
 
 use super::train::TrainArgs;
-use crate::experiments::plan::{parse_seeds, parse_tasks, parse_variants, Plan};
-use crate::experiments::slurm::{self, SlurmOptions, Submitted};
-use crate::experiments::sweep::{self, LocalOptions, Trainer};
+use crate::cli::flags::{flag, with_flag};
+use crate::experiments::plan::{parse_seeds, parse_tasks, parse_variants, Plan, PlanError};
+use crate::experiments::slurm::{self, SlurmError, SlurmOptions, Submitted};
+use crate::experiments::sweep::{self, LocalOptions, SweepError, Trainer};
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Duration;
 
+/// Flags of `opac sweep`.
 #[derive(Debug, Args)]
 #[command(after_help = "\
 Flags after `--` go to every `opac train` unchanged, e.g.
@@ -103,6 +105,39 @@ fn check_train_flags(flags: &[String]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// An error whose message starts with the setting `field` names, with that name shown
+/// as its flag; any other error unchanged.
+fn flagged<E>(field: Option<&str>, e: E) -> anyhow::Error
+where
+    E: std::error::Error + Send + Sync + 'static,
+{
+    match field {
+        Some(_) => with_flag(field, e),
+        None => e.into(),
+    }
+}
+
+fn plan_flagged(e: PlanError) -> anyhow::Error {
+    flagged(e.field(), e)
+}
+
+fn sweep_flagged(e: SweepError) -> anyhow::Error {
+    flagged(e.field(), e)
+}
+
+/// A Slurm error with the options it names shown as the flags of `opac sweep`.
+fn slurm_flagged(e: SlurmError) -> anyhow::Error {
+    if let SlurmError::BadOption { name, value } = &e {
+        let name = match name.as_str() {
+            "extra" => "--sbatch-arg".to_string(),
+            field => flag(field),
+        };
+        return anyhow::anyhow!("the Slurm option {name} = {value:?} may not hold a newline");
+    }
+    flagged(e.field(), e)
+}
+
+/// Runs `opac sweep`: here, as one Slurm array task, or as a submitted job array.
 pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     let plan = Plan::new(
         parse_variants(&args.algos)?,
@@ -110,7 +145,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
         parse_seeds(&args.seeds)?,
         args.steps,
         args.train_args,
-    )?;
+    )
+    .map_err(plan_flagged)?;
     check_train_flags(&plan.train_args)?;
     let exe = Trainer::current_exe()?;
     // Absolute, so that a Slurm script finds it from any working folder.
@@ -127,7 +163,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     };
     let mut progress = std::io::stderr();
     if let Some(index) = args.array_task {
-        sweep::run_array_task(&plan, &args.out, index, &trainer, &mut progress)?;
+        sweep::run_array_task(&plan, &args.out, index, &trainer, &mut progress)
+            .map_err(sweep_flagged)?;
         return Ok(());
     }
     if args.slurm {
@@ -149,7 +186,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
             &opts,
             args.dry_run,
             &mut progress,
-        )?;
+        )
+        .map_err(slurm_flagged)?;
         match submitted {
             Submitted::DryRun { script } => print!("{script}"),
             Submitted::Job { job_id, .. } => println!("{job_id}"),
@@ -162,6 +200,6 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
         trainer,
         poll: Duration::from_millis(100),
     };
-    sweep::run_local(&plan, &args.out, &opts, &mut progress)?;
+    sweep::run_local(&plan, &args.out, &opts, &mut progress).map_err(sweep_flagged)?;
     Ok(())
 }

@@ -19,6 +19,7 @@ use crate::tabular::{
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
 
+/// The MDP of `--mdp`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum MdpChoice {
     /// A seeded random MDP (Dirichlet transitions, Gaussian rewards).
@@ -27,6 +28,7 @@ pub enum MdpChoice {
     MaxBias,
 }
 
+/// The step-size schedule of `--schedule`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum ScheduleChoice {
     /// Robbins-Monro: alpha = 1/(n+1)^omega.
@@ -35,8 +37,10 @@ pub enum ScheduleChoice {
     Constant,
 }
 
+/// The table initialisation of `--init`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum InitChoice {
+    /// Every entry zero.
     Zeros,
     /// Every entry equal to --init-value.
     Constant,
@@ -44,6 +48,7 @@ pub enum InitChoice {
     Uniform,
 }
 
+/// Flags of `opac tabular`.
 #[derive(Debug, Args)]
 pub struct TabularArgs {
     /// Which MDP.
@@ -166,6 +171,7 @@ pub fn build(args: &TabularArgs) -> Result<(FiniteMdp, ExperimentConfig), Tabula
     Ok((mdp, config))
 }
 
+/// Runs `opac tabular`: every learner on the MDP, then the table, JSON or figures.
 pub fn run(args: TabularArgs) -> anyhow::Result<()> {
     let (mdp, config) = build(&args)?;
     let q_star = mdp.value_iteration(SOLVER_TOLERANCE)?;

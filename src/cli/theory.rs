@@ -11,6 +11,7 @@ use anyhow::Context;
 use clap::Args;
 use std::path::{Path, PathBuf};
 
+/// Flags of `opac theory`.
 #[derive(Debug, Args)]
 pub struct TheoryArgs {
     /// Half-width of the critics' error interval U[-eps, eps] (Sec. 6.2).
@@ -80,6 +81,8 @@ impl TheoryArgs {
     }
 }
 
+/// Runs `opac theory`: checks every claim by Monte Carlo and prints the table or JSON
+/// (and Figure 1 with `--out`).
 pub fn run(args: TheoryArgs) -> anyhow::Result<()> {
     let cfg = args.config().check().context("invalid theory parameters")?;
     if let Some(dir) = &args.out {

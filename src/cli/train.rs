@@ -1,7 +1,9 @@
 //! `opac train` and `opac eval`.
 
+use crate::agents::run::trainer::{check_config, evaluate_run, RunOptions, TrainError, Trainer};
 use crate::agents::spec::{ActorQ, Algo, Spec};
-use crate::agents::train::{evaluate_run, RunConfig, RunOptions, Trainer};
+use crate::cli::flags::with_flag;
+use crate::run_folder::{BiasConfig, RunConfig};
 use crate::targets::RuleKind;
 use anyhow::{bail, Context};
 use clap::Args;
@@ -26,6 +28,7 @@ pub struct TrainArgs {
     /// Environment steps.
     #[arg(long)]
     pub steps: Option<usize>,
+    /// Seed of the networks, the replay and the environment [default: 0].
     #[arg(long)]
     pub seed: Option<u64>,
     /// Evaluate every this many steps (and at the end) [default: 5000].
@@ -60,20 +63,25 @@ pub struct TrainArgs {
     /// Algorithm 1; TD3's code uses the random phase's length].
     #[arg(long, value_name = "N")]
     pub learning_starts: Option<usize>,
+    /// Transitions per update [preset: 256, TD3/TADD 100].
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// Hidden units per layer, comma-separated, e.g. 512,512.
     #[arg(long, value_delimiter = ',')]
     pub hidden: Option<Vec<usize>>,
+    /// Adam's learning rate for every network and for log alpha [preset: 3e-4].
     #[arg(long)]
     pub lr: Option<f64>,
+    /// Polyak rate of the target networks [preset: 0.005].
     #[arg(long)]
     pub tau: Option<f64>,
+    /// Discount factor [preset: 0.99].
     #[arg(long)]
     pub gamma: Option<f64>,
     /// D: actor, alpha and target updates every D critic updates.
     #[arg(long)]
     pub policy_delay: Option<usize>,
+    /// Replay capacity in transitions [preset: 1000000].
     #[arg(long)]
     pub buffer_size: Option<usize>,
     /// Std of the target smoothing noise, in action half-ranges (0 = none).
@@ -103,6 +111,7 @@ pub struct TrainArgs {
     /// Which critic the actor ascends: first | min.
     #[arg(long)]
     pub actor_q: Option<String>,
+    /// Factor on the rewards before they enter the targets [preset: 1].
     #[arg(long)]
     pub reward_scale: Option<f64>,
     /// Store each transition's physics state (qpos, qvel) in the replay buffer.
@@ -230,7 +239,7 @@ impl TrainArgs {
         }
         cfg.store_states = self.store_states;
         if let Some(every) = self.bias_every {
-            let mut b = crate::agents::bias::BiasConfig::new(every);
+            let mut b = BiasConfig::new(every);
             b.states = self.bias_states.unwrap_or(b.states);
             b.episodes = self.bias_episodes.unwrap_or(b.episodes);
             b.horizon = self.bias_horizon.unwrap_or(b.horizon);
@@ -242,16 +251,32 @@ impl TrainArgs {
         {
             bail!("--bias-states, --bias-episodes and --bias-horizon need --bias-every");
         }
-        cfg.check()?;
+        check_config(&cfg).map_err(flagged)?;
         Ok(cfg)
     }
 }
 
-fn set_threads(n: usize) {
-    // Read by rayon (dfdx's matmul pool) when it first starts, which is after this.
-    std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+/// A training error with the setting it names shown as its flag.
+fn flagged(e: TrainError) -> anyhow::Error {
+    if let TrainError::RunExists(dir) = &e {
+        return anyhow::anyhow!(
+            "{0} already holds a run; pass --resume {0} to continue it or --force to replace it",
+            dir.display()
+        );
+    }
+    let field = e.field();
+    with_flag(field, e)
 }
 
+/// Sizes rayon's global pool, which the products run on, before its first use.
+pub(crate) fn set_threads(n: usize) -> anyhow::Result<()> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build_global()
+        .context("setting the thread count")
+}
+
+/// Runs `opac train`: a new run into `--out`, or `--resume` of one.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let opts = RunOptions {
         progress: !args.quiet,
@@ -266,23 +291,26 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             );
         }
         let cfg = RunConfig::read(dir)?;
-        set_threads(args.threads.unwrap_or(cfg.threads));
-        (Trainer::resume(dir)?, dir.clone())
+        set_threads(args.threads.unwrap_or(cfg.threads))?;
+        (Trainer::resume(dir).map_err(flagged)?, dir.clone())
     } else {
         let cfg = args.config()?;
         let Some(out) = &args.out else {
             bail!("--out is required");
         };
-        set_threads(cfg.threads);
-        (Trainer::create(cfg, out, args.force)?, out.clone())
+        set_threads(cfg.threads)?;
+        (
+            Trainer::create(cfg, out, args.force).map_err(flagged)?,
+            out.clone(),
+        )
     };
     let last = trainer.run(&opts)?;
     if let Some(e) = last {
         println!(
             "{} on {}: step {}, evaluation return {:.2} ± {:.2} (min {:.2}, max {:.2}); run in {}",
-            trainer.cfg.spec.algo,
-            trainer.cfg.env,
-            trainer.step,
+            trainer.config().spec.algo,
+            trainer.config().env,
+            trainer.step(),
             e.mean,
             e.std,
             e.min,
@@ -299,6 +327,7 @@ pub struct EvalArgs {
     /// A run folder written by `opac train`.
     #[arg(long)]
     pub run: PathBuf,
+    /// Evaluation episodes.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
     /// Seed of the evaluation episodes [default: the run's seed].
@@ -306,10 +335,12 @@ pub struct EvalArgs {
     pub seed: Option<u64>,
 }
 
+/// Runs `opac eval`: evaluates the run's saved policy and prints the returns.
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     let cfg = RunConfig::read(&args.run)?;
-    set_threads(cfg.threads);
+    set_threads(cfg.threads)?;
     let (step, e) = evaluate_run(&args.run, args.episodes, args.seed)
+        .map_err(flagged)
         .with_context(|| format!("evaluating {}", args.run.display()))?;
     println!(
         "{} on {} at step {step}: mean {:.3} std {:.3} over {} episodes (min {:.3}, max {:.3})",

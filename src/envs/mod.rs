@@ -5,11 +5,16 @@
 //! Observations are written into a caller's buffer so that stepping allocates nothing.
 //! Physics states can be saved and restored (`state`/`set_state`), which the bias
 //! measurement of Figure 2 needs to roll out from a replayed state.
+//!
+//! [`api`] is the interface ([`Env`] and its types); [`toy`] and `mujoco` implement it;
+//! [`make`] builds a task by name.
 
-use serde::{Deserialize, Serialize};
-
+pub mod api;
+#[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod toy;
+
+pub use api::{check_action, Env, EnvError, EnvSpec, Info, PhysState, Step};
 
 /// The tasks [`make`] knows, by Gymnasium id.
 pub const TASKS: &[&str] = &[
@@ -29,18 +34,50 @@ pub fn all_tasks() -> Vec<&'static str> {
     TASKS.iter().chain(TOY_TASKS).copied().collect()
 }
 
-/// Makes a task by its Gymnasium id (one of [`TASKS`] or [`TOY_TASKS`]). MuJoCo tasks share one model
-/// per process ([`mujoco::shared_model`]).
+/// Makes a task by its Gymnasium id (one of [`TASKS`] or [`TOY_TASKS`]). MuJoCo tasks share
+/// one model per process (`mujoco::shared_model`) and need the crate's `mujoco` feature;
+/// without it they are refused with [`EnvError::NotBuilt`].
+///
+/// ```
+/// use opac::envs::{self, toy, EnvError};
+///
+/// let mut env = envs::make(toy::NAME)?;
+/// let spec = env.spec().clone();
+/// assert_eq!((spec.obs_dim, spec.act_dim, spec.max_episode_steps), (4, 2, 50));
+/// let mut obs = vec![0.0; spec.obs_dim];
+///
+/// // Heading straight for the goal (obs = [p_x, p_y, g_x, g_y]) reaches it: the
+/// // episode is `terminated`, and a learner's target stops bootstrapping there.
+/// env.reset(Some(0), &mut obs);
+/// loop {
+///     let toward = |i: usize| ((obs[i + 2] - obs[i]) / 0.1).clamp(-1.0, 1.0);
+///     let step = env.step(&[toward(0), toward(1)], &mut obs)?;
+///     assert!(!step.truncated);
+///     if step.terminated {
+///         assert!(step.info.get("distance").unwrap() < 0.05);
+///         break;
+///     }
+/// }
+///
+/// // Standing still runs into the time limit: the last step is `truncated`, not
+/// // `terminated`, so its target still bootstraps.
+/// env.reset(Some(1), &mut obs);
+/// for t in 1..=spec.max_episode_steps {
+///     let step = env.step(&[0.0, 0.0], &mut obs)?;
+///     assert!(!step.terminated);
+///     assert_eq!(step.truncated, t == spec.max_episode_steps);
+///     assert_eq!(env.elapsed_steps(), t);
+/// }
+///
+/// // Bad actions and unknown tasks are refused.
+/// assert!(matches!(env.step(&[0.0], &mut obs), Err(EnvError::ActionLength { got: 1, want: 2 })));
+/// assert!(matches!(envs::make("CartPole-v1"), Err(EnvError::UnknownTask { .. })));
+/// # Ok::<(), EnvError>(())
+/// ```
 pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
-    use mujoco::{MujocoEnv, Task};
     let env: Box<dyn Env> = match name {
-        "Ant-v5" => Box::new(MujocoEnv::new(Task::Ant)?),
-        "HalfCheetah-v5" => Box::new(MujocoEnv::new(Task::HalfCheetah)?),
-        "Hopper-v5" => Box::new(MujocoEnv::new(Task::Hopper)?),
-        "Humanoid-v5" => Box::new(MujocoEnv::new(Task::Humanoid)?),
-        "InvertedPendulum-v5" => Box::new(MujocoEnv::new(Task::InvertedPendulum)?),
-        "Walker2d-v5" => Box::new(MujocoEnv::new(Task::Walker2d)?),
         toy::NAME => Box::new(toy::PointReach::new()),
+        _ if TASKS.contains(&name) => make_mujoco(name)?,
         _ => {
             return Err(EnvError::UnknownTask {
                 name: name.to_string(),
@@ -51,150 +88,20 @@ pub fn make(name: &str) -> Result<Box<dyn Env>, EnvError> {
     Ok(env)
 }
 
-/// Static facts about a task.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct EnvSpec {
-    /// Gymnasium's id, e.g. `Hopper-v5`.
-    pub name: &'static str,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub act_low: Vec<f64>,
-    pub act_high: Vec<f64>,
-    /// The time limit, reported as truncation.
-    pub max_episode_steps: usize,
+#[cfg(feature = "mujoco")]
+fn make_mujoco(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    use mujoco::{MujocoEnv, Task};
+    let task = Task::from_name(name).ok_or_else(|| EnvError::UnknownTask {
+        name: name.to_string(),
+        known: all_tasks().join(", "),
+    })?;
+    Ok(Box::new(MujocoEnv::new(task)?))
 }
 
-/// Up to [`Info::CAPACITY`] named terms of a step, as Gymnasium's `info` dict, without
-/// allocating.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Info {
-    len: usize,
-    keys: [&'static str; Info::CAPACITY],
-    values: [f64; Info::CAPACITY],
-}
-
-impl Default for Info {
-    fn default() -> Self {
-        Info {
-            len: 0,
-            keys: [""; Info::CAPACITY],
-            values: [0.0; Info::CAPACITY],
-        }
-    }
-}
-
-impl Info {
-    pub const CAPACITY: usize = 16;
-
-    /// Adds a term. Panics past [`Info::CAPACITY`], a programming error.
-    pub fn push(&mut self, key: &'static str, value: f64) {
-        assert!(
-            self.len < Self::CAPACITY,
-            "Info holds at most {} terms",
-            Self::CAPACITY
-        );
-        self.keys[self.len] = key;
-        self.values[self.len] = value;
-        self.len += 1;
-    }
-
-    pub fn get(&self, key: &str) -> Option<f64> {
-        self.iter().find(|(k, _)| *k == key).map(|(_, v)| v)
-    }
-
-    pub fn iter(&self) -> impl Iterator<Item = (&'static str, f64)> + '_ {
-        self.keys[..self.len]
-            .iter()
-            .copied()
-            .zip(self.values[..self.len].iter().copied())
-    }
-
-    pub fn len(&self) -> usize {
-        self.len
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-}
-
-/// What one step returns besides the observation.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Step {
-    pub reward: f64,
-    pub terminated: bool,
-    pub truncated: bool,
-    pub info: Info,
-}
-
-/// A saved physics state: generalised positions and velocities (MuJoCo's `qpos`,
-/// `qvel`), plus the steps taken in the episode so a restored episode keeps its clock.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PhysState {
-    pub qpos: Vec<f64>,
-    pub qvel: Vec<f64>,
-}
-
-/// Why an environment refused a call. The simulation is left as it was.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum EnvError {
-    #[error("unknown task '{name}'; known tasks: {known}")]
-    UnknownTask { name: String, known: String },
-    #[error("action has {got} entries, the task takes {want}")]
-    ActionLength { got: usize, want: usize },
-    #[error("action entry {index} is not finite ({value})")]
-    NonFiniteAction { index: usize, value: f64 },
-    #[error("{what} has {got} entries, the task has {want}")]
-    StateLength {
-        what: &'static str,
-        got: usize,
-        want: usize,
-    },
-    #[error("state entry {what}[{index}] is not finite")]
-    NonFiniteState { what: &'static str, index: usize },
-    #[error("step called before reset")]
-    NotReset,
-    #[error("task model {path} is missing: run `make setup` (scripts/setup-vendor.sh fetches the Gymnasium models into vendor/), or point OPAC_ASSETS_DIR at a folder that has them")]
-    ModelMissing { path: String },
-    #[error("{0}")]
-    Backend(String),
-}
-
-/// A Gymnasium-shaped environment.
-pub trait Env: Send {
-    fn spec(&self) -> &EnvSpec;
-
-    /// Starts an episode and writes the first observation. `Some(seed)` reseeds the
-    /// reset-noise generator (as Gymnasium's `reset(seed=...)`); `None` continues it.
-    fn reset(&mut self, seed: Option<u64>, obs: &mut [f64]);
-
-    /// Applies `action` for one environment step and writes the next observation.
-    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Result<Step, EnvError>;
-
-    /// The current physics state.
-    fn state(&self) -> PhysState;
-
-    /// Restores a physics state (as Gymnasium's `set_state`) and writes its observation.
-    fn set_state(&mut self, state: &PhysState, obs: &mut [f64]) -> Result<(), EnvError>;
-
-    /// Steps taken in the current episode.
-    fn elapsed_steps(&self) -> usize;
-
-    /// Sets the episode clock, so that an episode restored from a saved state keeps its
-    /// place before the time limit.
-    fn set_elapsed_steps(&mut self, steps: usize);
-}
-
-/// Checks an action's length and finiteness against a spec.
-pub fn check_action(spec: &EnvSpec, action: &[f64]) -> Result<(), EnvError> {
-    if action.len() != spec.act_dim {
-        return Err(EnvError::ActionLength {
-            got: action.len(),
-            want: spec.act_dim,
-        });
-    }
-    if let Some((index, &value)) = action.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(EnvError::NonFiniteAction { index, value });
-    }
-    Ok(())
+#[cfg(not(feature = "mujoco"))]
+fn make_mujoco(name: &str) -> Result<Box<dyn Env>, EnvError> {
+    Err(EnvError::NotBuilt {
+        name: name.to_string(),
+        feature: "mujoco",
+    })
 }

@@ -12,15 +12,18 @@
 //! in a few thousand steps with small networks. The physics state is `qpos = [p, g]`,
 //! `qvel = []`.
 
-use super::{check_action, Env, EnvError, EnvSpec, Info, PhysState, Step};
+use crate::envs::api::{check_action, Env, EnvError, EnvSpec, Info, PhysState, Step};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// The task's id, as [`super::make`] knows it.
 pub const NAME: &str = "PointReach-v0";
 const STEP_SIZE: f64 = 0.1;
 const REACHED: f64 = 0.05;
 const MAX_STEPS: usize = 50;
 
+/// The `PointReach-v0` task (see the module docs). Its reset generator starts from
+/// seed 0 and is reseeded by `reset(Some(seed))`.
 #[derive(Debug, Clone)]
 pub struct PointReach {
     spec: EnvSpec,
@@ -38,6 +41,7 @@ impl Default for PointReach {
 }
 
 impl PointReach {
+    /// A new task; call [`Env::reset`] before stepping it.
     pub fn new() -> PointReach {
         PointReach {
             spec: EnvSpec {

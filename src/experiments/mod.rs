@@ -3,20 +3,16 @@
 //! folders into the paper's learning curves and tables plus few-seed statistics.
 //!
 //! - [`plan`]: algorithm variants and their ablation labels, seeds, the runs of a sweep.
-//! - [`run_dir`]: reading the run folder that `opac train` writes.
 //! - [`sweep`]: skip / resume / start decisions, and the local process pool.
 //! - [`slurm`]: the job-array script and its submission.
 //! - [`stats`]: mean, std, moving average, IQM, stratified bootstrap, probability of
 //!   improvement.
 //! - [`report`]: curves, Tables 1-3, final-return statistics.
 //! - [`paper`]: the paper's own Tables 1-3, printed beside ours.
-//! - [`bias`]: Figure 2 (true against predicted Q-values) from the runs' `bias.csv`.
 
-pub mod bias;
 pub mod paper;
 pub mod plan;
 pub mod report;
-pub mod run_dir;
 pub mod slurm;
 pub mod stats;
 pub mod sweep;

@@ -17,32 +17,71 @@ use std::path::{Path, PathBuf};
 /// Why a sweep's description was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlanError {
+    /// An algorithm name that is none of `opac`, `sac`, `td3`, `tadd`.
     #[error("unknown algorithm '{0}' (known: opac, sac, td3, tadd)")]
     UnknownAlgo(String),
+    /// A label that is not `ALGO[-CRITICS][-RULE]`.
     #[error(
         "cannot read algorithm label '{0}': use ALGO, ALGO-CRITICS, ALGO-RULE or \
          ALGO-CRITICS-RULE, e.g. opac, sac-3, td3-3-mst"
     )]
     BadLabel(String),
+    /// A label that reads but asks for a critic count or rule that cannot be used.
     #[error("'{label}': {reason}")]
-    BadVariant { label: String, reason: String },
+    BadVariant {
+        /// The label as given.
+        label: String,
+        /// Why the variant is refused.
+        reason: String,
+    },
+    /// A list with no items.
     #[error("the {what} list is empty")]
-    EmptyList { what: &'static str },
+    EmptyList {
+        /// What the list holds: `algorithm`, `task` or `seed`.
+        what: &'static str,
+    },
+    /// An item given twice (two spellings of one variant count as one).
     #[error("{what} '{item}' appears twice")]
-    Duplicate { what: &'static str, item: String },
+    Duplicate {
+        /// What the item is: `algorithm`, `task` or `seed`.
+        what: &'static str,
+        /// The item, in canonical spelling for labels.
+        item: String,
+    },
+    /// Seeds that are neither a range `START..END` nor a list of integers.
     #[error(
         "cannot read seeds '{0}': use a half-open range START..END (e.g. 0..5) or a \
          comma-separated list (e.g. 0,3,7) of non-negative integers"
     )]
     BadSeeds(String),
+    /// A seed range `START..END` with `END <= START`.
     #[error("the seed range '{0}' is empty (END must exceed START)")]
     EmptySeedRange(String),
+    /// A task name that is not safe as a folder name.
     #[error("task name '{0}' may only hold letters, digits, '-', '_' and '.'")]
     BadTaskName(String),
-    #[error("--steps must be positive")]
+    /// A step budget of zero.
+    #[error("steps must be positive")]
     ZeroSteps,
+    /// A pass-through flag of `opac train` that the sweep sets per run itself.
     #[error("{flag} cannot be passed through to `opac train`: {reason}")]
-    ReservedFlag { flag: String, reason: &'static str },
+    ReservedFlag {
+        /// The `opac train` flag, without any `=value`.
+        flag: String,
+        /// Why the sweep keeps it to itself.
+        reason: &'static str,
+    },
+}
+
+impl PlanError {
+    /// The setting the error is about, by its field name in [`Plan`], where it names one
+    /// at the start of its message (the command line puts its flag there).
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            PlanError::ZeroSteps => Some("steps"),
+            _ => None,
+        }
+    }
 }
 
 pub use crate::agents::spec::Algo;
@@ -63,8 +102,11 @@ fn parse_algo(s: &str) -> Result<Algo, PlanError> {
 /// An algorithm with a critic count and a target rule: the paper's ablations.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Variant {
+    /// The algorithm.
     pub algo: Algo,
+    /// The number of critics `N` in the ensemble.
     pub critics: usize,
+    /// The rule that turns the critics' values into the target.
     pub rule: RuleKind,
 }
 
@@ -72,6 +114,8 @@ pub struct Variant {
 pub const MAX_CRITICS: usize = 16;
 
 impl Variant {
+    /// The algorithm with its preset critic count and rule (Table 4), e.g. `opac` is
+    /// OPAC with three critics and `mst`.
     pub fn preset(algo: Algo) -> Self {
         let (critics, rule) = preset_of(algo);
         Variant {
@@ -281,8 +325,11 @@ pub fn check_train_args(args: &[String]) -> Result<(), PlanError> {
 /// One run of a sweep.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct RunSpec {
+    /// The algorithm variant.
     pub variant: Variant,
+    /// The task, a Gymnasium id such as `Hopper-v5`.
     pub task: String,
+    /// The seed of `opac train --seed`.
     pub seed: u64,
 }
 
@@ -304,15 +351,21 @@ impl RunSpec {
 /// of the Slurm array indices.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
+    /// The algorithm variants, outermost in the run order.
     pub variants: Vec<Variant>,
+    /// The tasks.
     pub tasks: Vec<String>,
+    /// The seeds, innermost in the run order.
     pub seeds: Vec<u64>,
+    /// Environment steps per run.
     pub steps: u64,
     /// Flags passed to every `opac train` unchanged.
     pub train_args: Vec<String>,
 }
 
 impl Plan {
+    /// A sweep of every (variant, task, seed); refuses empty lists, zero steps and
+    /// pass-through flags the sweep sets itself ([`check_train_args`]).
     pub fn new(
         variants: Vec<Variant>,
         tasks: Vec<String>,
@@ -342,6 +395,7 @@ impl Plan {
         })
     }
 
+    /// Every run, variants outermost and seeds innermost: the Slurm array order.
     pub fn runs(&self) -> Vec<RunSpec> {
         let mut runs = Vec::with_capacity(self.len());
         for variant in &self.variants {
@@ -358,10 +412,12 @@ impl Plan {
         runs
     }
 
+    /// The number of runs: variants x tasks x seeds.
     pub fn len(&self) -> usize {
         self.variants.len() * self.tasks.len() * self.seeds.len()
     }
 
+    /// Whether the sweep has no runs (never, for a plan made by [`Plan::new`]).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -536,5 +592,8 @@ mod tests {
             ),
             Err(PlanError::ZeroSteps)
         ));
+        // The library names the setting; the command line shows its flag there.
+        assert_eq!(PlanError::ZeroSteps.to_string(), "steps must be positive");
+        assert_eq!(PlanError::ZeroSteps.field(), Some("steps"));
     }
 }

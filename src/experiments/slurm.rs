@@ -5,50 +5,86 @@
 //! does the scheduling.
 
 use super::plan::Plan;
-use super::sweep::{self, Action, SweepError, LOGS};
+use super::sweep::decide::{self, Action, SweepError, LOGS};
 use std::fmt::Write as _;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// The folder, below the sweep folder, of the submitted scripts and [`JOBS`].
 pub const SLURM_DIR: &str = "slurm";
 
 /// Why a Slurm submission failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SlurmError {
+    /// The sweep itself was refused.
     #[error(transparent)]
     Sweep(#[from] SweepError),
+    /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// What went wrong.
         source: std::io::Error,
     },
+    /// An option value with a line break, which would end its `#SBATCH` line early.
     #[error("the Slurm option {name} = {value:?} may not hold a newline")]
-    BadOption { name: String, value: String },
+    BadOption {
+        /// The option, by its field name in [`SlurmOptions`] (`job_name`, `extra`).
+        name: String,
+        /// The value refused.
+        value: String,
+    },
+    /// A sweep folder path that an `#SBATCH` line cannot carry.
     #[error(
         "the sweep folder {0} holds whitespace or '%', which #SBATCH lines cannot carry; \
          use another --out"
     )]
     BadPath(PathBuf),
+    /// `sbatch` could not be run.
     #[error("cannot run `sbatch` ({0}): is Slurm installed here and is this a submit host?")]
     NoSbatch(std::io::Error),
+    /// `squeue` could not be run.
     #[error("cannot run `squeue` ({0}) to see whether earlier jobs of this sweep still run")]
     NoSqueue(std::io::Error),
+    /// `squeue` ran and failed, with its stderr.
     #[error("squeue failed: {0}")]
     Squeue(String),
+    /// `sbatch` ran and refused the script.
     #[error("sbatch refused the job (status {status}): {stderr}")]
-    Refused { status: String, stderr: String },
+    Refused {
+        /// Its exit status.
+        status: String,
+        /// Its stderr.
+        stderr: String,
+    },
+    /// `sbatch` succeeded but its output held no job id (the output is kept).
     #[error("sbatch printed no job id: {0:?}")]
     NoJobId(String),
+}
+
+impl SlurmError {
+    /// The setting the error is about, by its field name, where it names one at the
+    /// start of its message (the command line puts its flag there).
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            SlurmError::Sweep(e) => e.field(),
+            _ => None,
+        }
+    }
 }
 
 /// Resources and placement of each array task; `None` leaves Slurm's default.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SlurmOptions {
+    /// The job name (sbatch `--job-name`).
     pub job_name: String,
+    /// The partition (sbatch `--partition`).
     pub partition: Option<String>,
     /// Wall-clock limit per task, in Slurm's notation (`HH:MM:SS`, `D-HH`).
     pub time: Option<String>,
+    /// CPUs per task (sbatch `--cpus-per-task`).
     pub cpus_per_task: Option<u32>,
     /// Memory per task (`4G`).
     pub mem: Option<String>,
@@ -100,13 +136,13 @@ pub fn shell_quote(word: &str) -> String {
 
 fn check_options(opts: &SlurmOptions) -> Result<(), SlurmError> {
     let named = [
-        ("--job-name", Some(&opts.job_name)),
-        ("--partition", opts.partition.as_ref()),
-        ("--time", opts.time.as_ref()),
-        ("--mem", opts.mem.as_ref()),
-        ("--gres", opts.gres.as_ref()),
+        ("job_name", Some(&opts.job_name)),
+        ("partition", opts.partition.as_ref()),
+        ("time", opts.time.as_ref()),
+        ("mem", opts.mem.as_ref()),
+        ("gres", opts.gres.as_ref()),
     ];
-    let extra = opts.extra.iter().map(|e| ("--sbatch-arg", Some(e)));
+    let extra = opts.extra.iter().map(|e| ("extra", Some(e)));
     for (name, value) in named.into_iter().chain(extra) {
         if let Some(v) = value {
             if v.contains('\n') || v.contains('\r') {
@@ -228,6 +264,7 @@ pub fn script(
     Ok(s)
 }
 
+/// The file, in [`SLURM_DIR`], with one line `JOBID TASKS SCRIPT` per submission.
 pub const JOBS: &str = "jobs.txt";
 
 /// The jobs this sweep submitted (`out/slurm/jobs.txt`) that Slurm still has queued or
@@ -277,18 +314,24 @@ pub enum Submitted {
     NothingToDo,
     /// The script's path, the job id and the number of array tasks.
     Job {
+        /// The script submitted, under [`SLURM_DIR`].
         script: PathBuf,
+        /// Slurm's job id.
         job_id: String,
+        /// The number of array tasks.
         tasks: usize,
     },
     /// `--dry-run`: the script that would have been submitted.
-    DryRun { script: String },
+    DryRun {
+        /// The script's text.
+        script: String,
+    },
 }
 
 /// The array indices of the runs that are not finished (refusing the sweep if any folder
 /// is unusable, as a local sweep does).
 pub fn pending_indices(plan: &Plan, out: &Path) -> Result<Vec<usize>, SweepError> {
-    let decided = sweep::decide_all(plan, out)?;
+    let decided = decide::decide_all(plan, out)?;
     Ok(decided
         .iter()
         .enumerate()
@@ -311,13 +354,13 @@ pub fn submit(
     let out = absolute(out)?;
     let indices = if dry_run {
         if out.exists() {
-            sweep::check_manifest(plan, &out)?;
+            decide::check_manifest(plan, &out)?;
             pending_indices(plan, &out)?
         } else {
             (0..plan.len()).collect()
         }
     } else {
-        sweep::record_plan(plan, &out)?;
+        decide::record_plan(plan, &out)?;
         pending_indices(plan, &out)?
     };
     if indices.is_empty() {
@@ -475,7 +518,7 @@ mod tests {
         };
         assert!(matches!(
             script(&plan, Path::new("/s"), Path::new("/o"), None, &[0], &bad),
-            Err(SlurmError::BadOption { .. })
+            Err(SlurmError::BadOption { name, .. }) if name == "partition"
         ));
         assert!(matches!(
             script(&plan, Path::new("/s p"), Path::new("/o"), None, &[0], &opts),

@@ -15,18 +15,25 @@ use rand_chacha::ChaCha8Rng;
 /// Why a statistic could not be computed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StatsError {
+    /// No values (or no strata) at all.
     #[error("a statistic of no values")]
     Empty,
+    /// The stratum (task) at this index holds no values.
     #[error("stratum {0} holds no values")]
     EmptyStratum(usize),
+    /// Two score sets over different numbers of tasks.
     #[error("the two score sets have {0} and {1} tasks; they must match")]
     StrataMismatch(usize, usize),
+    /// A confidence level outside `(0, 1)`.
     #[error("confidence must lie strictly between 0 and 1, got {0}")]
     Confidence(f64),
+    /// A bootstrap of zero resamples.
     #[error("the bootstrap needs at least one resample")]
     ZeroReps,
+    /// A moving average over zero points.
     #[error("the moving-average window must be at least 1")]
     ZeroWindow,
+    /// A NaN or infinite value.
     #[error("value {0} is not finite")]
     NonFinite(f64),
 }
@@ -133,8 +140,11 @@ pub fn quantile_sorted(sorted: &[f64], q: f64) -> f64 {
 /// A point estimate with its confidence interval.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Interval {
+    /// The statistic on the data itself.
     pub estimate: f64,
+    /// The lower end: the `(1 - confidence) / 2` quantile of the bootstrap statistics.
     pub low: f64,
+    /// The upper end: the `(1 + confidence) / 2` quantile of the bootstrap statistics.
     pub high: f64,
 }
 
@@ -148,6 +158,8 @@ pub struct Bootstrap {
 }
 
 impl Bootstrap {
+    /// A bootstrap of `reps >= 1` resamples giving `confidence` intervals,
+    /// `0 < confidence < 1` (e.g. 0.95), drawn from a ChaCha8 generator seeded by `seed`.
     pub fn new(reps: usize, confidence: f64, seed: u64) -> Result<Self, StatsError> {
         if reps == 0 {
             return Err(StatsError::ZeroReps);
@@ -162,14 +174,17 @@ impl Bootstrap {
         })
     }
 
+    /// The number of resamples.
     pub fn reps(&self) -> usize {
         self.reps
     }
 
+    /// The two-sided confidence level of the intervals.
     pub fn confidence(&self) -> f64 {
         self.confidence
     }
 
+    /// The seed of the resampling.
     pub fn seed(&self) -> u64 {
         self.seed
     }

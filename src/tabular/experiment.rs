@@ -7,9 +7,9 @@
 //!   norm over all pairs), and the largest gap over all pairs of tables;
 //! - on the maximization-bias MDP, whether each episode's first action (in `A`) was left.
 
+use super::common::{rng_for, TabularError};
 use super::learner::{make_learner, LearnerKind, LearnerParams, Tables, Transition};
 use super::mdp::{FiniteMdp, MdpKind, MAX_BIAS_A, MAX_BIAS_LEFT};
-use super::{rng_for, TabularError};
 use crate::plot::{line_chart, Chart, PlotError, Series};
 use ndarray::{Array2, Zip};
 use serde::Serialize;
@@ -22,14 +22,19 @@ pub struct ExperimentConfig {
     pub steps: usize,
     /// Runs per learner; run `k` uses stream `1 + k` of `base_seed`.
     pub seeds: usize,
+    /// The seed every run's stream derives from (see [`rng_for`]).
     pub base_seed: u64,
     /// Measurements at steps `round(j steps / checkpoints)`, `j = 0..=checkpoints`.
     pub checkpoints: usize,
+    /// The learners to compare, each run `seeds` times.
     pub learners: Vec<LearnerKind>,
+    /// Step sizes, exploration, initialisation and TADD's `beta`, shared by all learners.
     pub params: LearnerParams,
 }
 
 impl ExperimentConfig {
+    /// Refuses zero steps, seeds or checkpoints, an empty learner list and invalid
+    /// [`LearnerParams`].
     pub fn validate(&self) -> Result<(), TabularError> {
         if self.steps == 0 {
             return Err(TabularError::ZeroSteps);
@@ -59,6 +64,7 @@ impl ExperimentConfig {
 /// One measurement of one run.
 #[derive(Debug, Clone)]
 pub struct TracePoint {
+    /// The number of updates made so far.
     pub step: usize,
     /// `||Qbar_t - Q*||_inf`, `Qbar` the mean of the tables.
     pub inf_error: f64,
@@ -79,7 +85,9 @@ pub struct TracePoint {
 /// Everything one run recorded.
 #[derive(Debug, Clone)]
 pub struct RunTrace {
+    /// The learner that ran.
     pub kind: LearnerKind,
+    /// One measurement per checkpoint step.
     pub points: Vec<TracePoint>,
     /// The first action of every completed episode.
     pub episode_first_actions: Vec<usize>,
@@ -212,6 +220,7 @@ pub fn run_learner(
 /// prints them.
 #[derive(Debug, Clone, Serialize)]
 pub struct Checkpoint {
+    /// The number of updates made so far.
     pub step: usize,
     /// Mean over seeds of `||Qbar_t - Q*||_inf`.
     pub inf_error_mean: f64,
@@ -221,18 +230,23 @@ pub struct Checkpoint {
     pub bias_mean: f64,
     /// Largest over seeds of `max_{i<j} ||Q^i_t - Q^j_t||_inf`.
     pub table_gap_max: f64,
+    /// Sample standard deviation over seeds of `mean(Qbar_t - Q*)`.
     #[serde(skip)]
     pub bias_std: f64,
+    /// Mean over seeds of `Delta^BA = ||Q^B - Q^A||_inf` (A.1).
     #[serde(skip)]
     pub gap_ba_mean: f64,
+    /// Mean over seeds of `Delta^BC = ||Q^B - Q^C||_inf` (A.1).
     #[serde(skip)]
     pub gap_bc_mean: f64,
+    /// Largest over seeds of `max_i ||Q^i_t - Q*||_inf`.
     #[serde(skip)]
     pub worst_table_inf_error_max: f64,
     /// Maximization-bias MDP only: mean and std over seeds of `Qbar_t(A, left) - Q*(A, left)`,
     /// the estimate the maximization bias inflates (0 elsewhere).
     #[serde(skip)]
     pub a_left_bias_mean: f64,
+    /// The standard deviation paired with `a_left_bias_mean`.
     #[serde(skip)]
     pub a_left_bias_std: f64,
 }
@@ -240,12 +254,15 @@ pub struct Checkpoint {
 /// One learner's seed-averaged curves.
 #[derive(Debug, Clone, Serialize)]
 pub struct LearnerReport {
+    /// The learner's name ([`LearnerKind::name`]).
     pub name: &'static str,
+    /// One entry per checkpoint step.
     pub checkpoints: Vec<Checkpoint>,
     /// Maximization-bias MDP only: for each episode that every run completed, the fraction
     /// of runs whose first action (in `A`) was left.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub left_fraction: Option<Vec<f64>>,
+    /// How many tables the learner keeps.
     #[serde(skip)]
     pub n_tables: usize,
 }
@@ -253,9 +270,11 @@ pub struct LearnerReport {
 /// The whole experiment, the JSON object of `opac tabular --json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ExperimentReport {
+    /// The MDP, as [`describe_mdp`] writes it.
     pub mdp: serde_json::Value,
     /// `||Q*||_inf` over the measured pairs.
     pub q_star_max_abs: f64,
+    /// One report per learner, in the config's order.
     pub learners: Vec<LearnerReport>,
 }
 

@@ -28,8 +28,8 @@
 //! K target networks is the current third table (K = 1); beta defaults to 0.95 (paper
 //! Table 4).
 
+use super::common::TabularError;
 use super::mdp::FiniteMdp;
-use super::TabularError;
 use crate::targets::{td_target, RuleKind, TargetRule};
 use ndarray::{Array2, Array3, ArrayView2, Axis};
 use rand::Rng;
@@ -41,10 +41,15 @@ use std::sync::Arc;
 /// One observed step `(s_tm1, a_tm1, r_t, s_t)`, with whether `s_t` is terminal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transition {
+    /// The state the action was taken in.
     pub s_tm1: usize,
+    /// The action taken.
     pub a_tm1: usize,
+    /// The reward received.
     pub r_t: f64,
+    /// The next state.
     pub s_t: usize,
+    /// Whether `s_t` is terminal, so that the target does not bootstrap.
     pub terminal_t: bool,
 }
 
@@ -64,16 +69,26 @@ pub struct UpdateInfo {
 pub enum Schedule {
     /// `alpha = 1 / (n + 1)^omega`, `omega in (0.5, 1]`: `sum alpha = inf`, `sum alpha^2 < inf`
     /// (Theorem 1, condition (iv)). `lut[n]` caches the first values.
-    RobbinsMonro { omega: f64, lut: Arc<[f64]> },
+    RobbinsMonro {
+        /// The decay exponent.
+        omega: f64,
+        /// `lut[n] = (n + 1)^-omega` for the first `n`.
+        lut: Arc<[f64]>,
+    },
     /// A constant `alpha in (0, 1]`: `sum alpha^2 = inf`, so condition (iv) fails and the
     /// estimates keep fluctuating with variance of order alpha.
-    Constant { alpha: f64 },
+    Constant {
+        /// The step size.
+        alpha: f64,
+    },
 }
 
 const ALPHA_LUT_LEN: usize = 1 << 16;
 const MAX_ALPHA_LUT_LEN: usize = 1 << 22;
 
 impl Schedule {
+    /// `alpha = 1 / (n + 1)^omega`; refuses `omega` outside `(0.5, 1]`, where the
+    /// Robbins-Monro conditions fail.
     pub fn robbins_monro(omega: f64) -> Result<Self, TabularError> {
         if !(omega > 0.5 && omega <= 1.0) {
             return Err(TabularError::OmegaOutOfRange(omega));
@@ -109,6 +124,7 @@ impl Schedule {
         }
     }
 
+    /// A constant step size; refuses `alpha` outside `(0, 1]`.
     pub fn constant(alpha: f64) -> Result<Self, TabularError> {
         if !(alpha > 0.0 && alpha <= 1.0) {
             return Err(TabularError::AlphaOutOfRange(alpha));
@@ -140,15 +156,19 @@ impl Schedule {
 /// How tables start.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TableInit {
+    /// Every entry 0.
     Zeros,
+    /// Every entry this value.
     Constant(f64),
     /// Each entry of each table independently uniform in `[-half_width, half_width]`.
     Uniform {
+        /// Half the width of the interval, `>= 0`.
         half_width: f64,
     },
 }
 
 impl TableInit {
+    /// Refuses a non-finite value or a negative half-width.
     pub fn validate(&self) -> Result<(), TabularError> {
         match *self {
             TableInit::Zeros => Ok(()),
@@ -168,7 +188,9 @@ impl TableInit {
 pub struct LearnerParams {
     /// Exploration rate of the epsilon-greedy behaviour policy.
     pub epsilon: f64,
+    /// The step sizes.
     pub schedule: Schedule,
+    /// How the tables start.
     pub init: TableInit,
     /// Number of tables of Maxmin Q-learning.
     pub maxmin_tables: usize,
@@ -177,6 +199,8 @@ pub struct LearnerParams {
 }
 
 impl LearnerParams {
+    /// Refuses `epsilon` outside `[0, 1]`, a bad [`TableInit`], zero Maxmin tables and a
+    /// TADD `beta` outside `[0, 1]`.
     pub fn validate(&self) -> Result<(), TabularError> {
         if !(0.0..=1.0).contains(&self.epsilon) {
             return Err(TabularError::EpsilonOutOfRange(self.epsilon));
@@ -193,16 +217,24 @@ impl LearnerParams {
 /// The learners, by their report names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum LearnerKind {
+    /// [`QLearning`].
     QLearning,
+    /// [`DoubleQ`].
     DoubleQ,
+    /// [`RuleAtGreedy::clipped_double_q`].
     ClippedDoubleQ,
+    /// [`RuleAtGreedy::clipped_triple_q`], the learner of Theorem 1.
     ClippedTripleQ,
+    /// [`RuleAtGreedy::clipped_triple_q_one_table`].
     ClippedTripleQOneTable,
+    /// [`MaxminQ`].
     MaxminQ,
+    /// [`RuleAtGreedy::tadd`].
     Tadd,
 }
 
 impl LearnerKind {
+    /// Every learner, in report order.
     pub const ALL: [LearnerKind; 7] = [
         LearnerKind::QLearning,
         LearnerKind::DoubleQ,
@@ -213,6 +245,7 @@ impl LearnerKind {
         LearnerKind::Tadd,
     ];
 
+    /// The snake_case name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             LearnerKind::QLearning => "q_learning",
@@ -308,6 +341,7 @@ impl Tables {
         })
     }
 
+    /// The number M of tables.
     pub fn n_tables(&self) -> usize {
         self.q.dim().2
     }
@@ -458,8 +492,10 @@ fn argmax_random_ties(k: usize, value: impl Fn(usize) -> f64, rng: &mut ChaCha8R
 /// A tabular learner: it owns its tables and updates them from one transition at a time;
 /// the loop that generates transitions lives in [`super::experiment`].
 pub trait Learner {
+    /// Which learner this is.
     fn kind(&self) -> LearnerKind;
 
+    /// The learner's tables.
     fn tables(&self) -> &Tables;
 
     /// The shared behaviour policy (epsilon-greedy on the mean of the tables).
@@ -475,6 +511,7 @@ pub trait Learner {
 /// Q-learning (Watkins 1989): `y = r + gamma max_a Q(s', a)`.
 #[derive(Debug, Clone)]
 pub struct QLearning {
+    /// One table.
     pub tables: Tables,
 }
 
@@ -509,6 +546,7 @@ impl Learner for QLearning {
 /// `y = r + gamma Q^j(s', a*)` with `j` the other table, update `Q^i` only.
 #[derive(Debug, Clone)]
 pub struct DoubleQ {
+    /// Two tables.
     pub tables: Tables,
 }
 
@@ -547,6 +585,7 @@ impl Learner for DoubleQ {
 /// M = 3, all tables or one table a step) and tabular TADD (`tadd`, M = 3).
 #[derive(Debug, Clone)]
 pub struct RuleAtGreedy {
+    /// The rule's M tables (2 or 3).
     pub tables: Tables,
     kind: LearnerKind,
     rule: TargetRule,
@@ -655,11 +694,13 @@ impl Learner for RuleAtGreedy {
 /// `y = r + gamma max_a min_k Q^k(s', a)`, one table chosen at random is updated.
 #[derive(Debug, Clone)]
 pub struct MaxminQ {
+    /// The N tables.
     pub tables: Tables,
     rule: TargetRule,
 }
 
 impl MaxminQ {
+    /// Maxmin Q-learning over every table of `tables` (N >= 1).
     pub fn new(tables: Tables) -> Result<Self, TabularError> {
         let rule = TargetRule::new(RuleKind::Min, tables.n_tables(), 0.0)?;
         Ok(MaxminQ { tables, rule })

@@ -3,7 +3,7 @@
 //! generators (seeded random MDPs, Sutton and Barto's maximization-bias MDP) and the
 //! exact solutions (value iteration for `Q*`, policy evaluation for `Q^pi`).
 
-use super::TabularError;
+use super::common::TabularError;
 use ndarray::{Array2, Array3, ArrayView1};
 use rand::Rng;
 use rand_distr::{Distribution, Gamma, StandardNormal};
@@ -19,7 +19,10 @@ pub enum RewardNoise {
     /// `r = r̄(s, a)`.
     None,
     /// `r = r̄(s, a) + std * N(0, 1)`.
-    Gaussian { std: f64 },
+    Gaussian {
+        /// The standard deviation, finite and `>= 0`.
+        std: f64,
+    },
 }
 
 impl RewardNoise {
@@ -31,6 +34,7 @@ impl RewardNoise {
         }
     }
 
+    /// One draw of the noise (0 for [`RewardNoise::None`], without touching `rng`).
     #[inline]
     pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> f64 {
         match *self {
@@ -51,14 +55,20 @@ pub enum MdpKind {
     Custom,
     /// [`FiniteMdp::random`].
     Random {
+        /// The symmetric Dirichlet concentration of each row of `P`.
         dirichlet_concentration: f64,
+        /// The Gaussian reward noise's standard deviation.
         reward_noise_std: f64,
+        /// The seed the MDP was drawn from.
         seed: u64,
     },
     /// [`FiniteMdp::max_bias`].
     MaxBias {
+        /// The number of actions in `B`.
         b_actions: usize,
+        /// The mean reward of `B`'s actions (-0.1).
         b_reward_mean: f64,
+        /// Its standard deviation (1).
         b_reward_std: f64,
     },
 }
@@ -103,6 +113,38 @@ impl FiniteMdp {
     /// of `P` that does not sum to 1 within [`PROBABILITY_TOLERANCE`], a non-finite
     /// reward mean or noise scale (or a negative one), `gamma` outside `[0, 1)`, a start
     /// state out of range or terminal, or every state terminal.
+    ///
+    /// ```
+    /// use ndarray::{array, Array2};
+    /// use opac::tabular::{FiniteMdp, RewardNoise, StartState, TabularError};
+    ///
+    /// // State 0: action 0 ends the episode with reward 1, action 1 stays with reward 0.
+    /// // State 1 is terminal (its row is never used, but must still be a distribution).
+    /// let p = array![[[0.0, 1.0], [1.0, 0.0]], [[0.0, 1.0], [0.0, 1.0]]]; // P[s, a, s']
+    /// let r = array![[1.0, 0.0], [0.0, 0.0]];
+    /// let noise = Array2::from_elem((2, 2), RewardNoise::None);
+    /// let terminal = vec![false, true];
+    /// let start = StartState::Fixed(0);
+    /// let mdp = FiniteMdp::new(p.clone(), r.clone(), noise.clone(), terminal.clone(), 0.9, start)?;
+    /// assert_eq!((mdp.n_states(), mdp.n_actions()), (2, 2));
+    ///
+    /// // Q*(0, end) = 1, Q*(0, stay) = 0.9 * 1, Q*(terminal, .) = 0.
+    /// let q = mdp.value_iteration(1e-12)?.q;
+    /// assert!((q[[0, 0]] - 1.0).abs() < 1e-9);
+    /// assert!((q[[0, 1]] - 0.9).abs() < 1e-9);
+    /// assert_eq!(q[[1, 0]], 0.0);
+    ///
+    /// // A row of P that sums to 1.5 is refused, and so are gamma = 1 and a terminal start.
+    /// let mut bad = p.clone();
+    /// bad[[0, 1, 0]] = 1.5;
+    /// let err = FiniteMdp::new(bad, r.clone(), noise.clone(), terminal.clone(), 0.9, start);
+    /// assert!(matches!(err, Err(TabularError::RowSum { s: 0, a: 1, .. })));
+    /// let err = FiniteMdp::new(p.clone(), r.clone(), noise.clone(), terminal.clone(), 1.0, start);
+    /// assert!(matches!(err, Err(TabularError::GammaOutOfRange(g)) if g == 1.0));
+    /// let err = FiniteMdp::new(p, r, noise, terminal, 0.9, StartState::Fixed(1));
+    /// assert!(matches!(err, Err(TabularError::BadStartState { state: 1, states: 2 })));
+    /// # Ok::<(), TabularError>(())
+    /// ```
     pub fn new(
         transitions: Array3<f64>,
         reward_mean: Array2<f64>,
@@ -212,7 +254,7 @@ impl FiniteMdp {
         if !(concentration.is_finite() && concentration > 0.0) {
             return Err(TabularError::BadConcentration(concentration));
         }
-        let mut rng = super::rng_for(seed, 0);
+        let mut rng = super::common::rng_for(seed, 0);
         let gamma_law = Gamma::new(concentration, 1.0)
             .map_err(|_| TabularError::BadConcentration(concentration))?;
         let mut p = Array3::zeros((states, actions, states));
@@ -293,43 +335,53 @@ impl FiniteMdp {
         Ok(mdp)
     }
 
+    /// The number S of states.
     pub fn n_states(&self) -> usize {
         self.transitions.dim().0
     }
 
+    /// The number A of action slots per state (see [`FiniteMdp::actions_at`]).
     pub fn n_actions(&self) -> usize {
         self.transitions.dim().1
     }
 
+    /// The discount, in `[0, 1)`.
     pub fn gamma(&self) -> f64 {
         self.gamma
     }
 
+    /// How the MDP was made.
     pub fn kind(&self) -> &MdpKind {
         &self.kind
     }
 
+    /// Where episodes start.
     pub fn start(&self) -> StartState {
         self.start
     }
 
+    /// `P[s, a, s']`.
     pub fn transitions(&self) -> &Array3<f64> {
         &self.transitions
     }
 
+    /// `r̄[s, a]`.
     pub fn reward_mean(&self) -> &Array2<f64> {
         &self.reward_mean
     }
 
+    /// The reward-noise law of each `(s, a)`.
     pub fn reward_noise(&self) -> &Array2<RewardNoise> {
         &self.reward_noise
     }
 
+    /// Whether `s` is terminal.
     #[inline]
     pub fn is_terminal(&self, s: usize) -> bool {
         self.terminal[s]
     }
 
+    /// The terminal flag of every state.
     pub fn terminal(&self) -> &[bool] {
         &self.terminal
     }
@@ -477,6 +529,7 @@ impl FiniteMdp {
 pub struct Solution {
     /// `Q[s, a]`; zero on terminal states.
     pub q: Array2<f64>,
+    /// The backups made.
     pub iterations: usize,
     /// `||q - Q_exact||_inf <= error_bound`.
     pub error_bound: f64,
@@ -486,8 +539,9 @@ pub struct Solution {
 pub const SOLVER_TOLERANCE: f64 = 1e-10;
 const MAX_SOLVER_ITERATIONS: usize = 1_000_000;
 
-/// The maximization-bias MDP's action indices in state `A`.
+/// The maximization-bias MDP's "left" action in state `A` (to `B`).
 pub const MAX_BIAS_LEFT: usize = 0;
+/// The maximization-bias MDP's "right" action in state `A` (ends the episode; optimal).
 pub const MAX_BIAS_RIGHT: usize = 1;
 /// The state `A` of the maximization-bias MDP.
 pub const MAX_BIAS_A: usize = 0;

@@ -17,9 +17,6 @@
 //! `paper_in_mc_interval` says whether the sample alone would also exclude the paper's
 //! number, which it cannot when the discrepancy is below the sampling noise.
 
-use super::bias::{
-    min_bias, min_bias_for_law, mst_bias_for_law, mst_bias_from_order_stats, thm2_mst,
-};
 use super::entropy::{
     log_one_minus_tanh_sq, log_pi_opac_a3, log_pi_policy_at_clipped_noisy_action,
     log_pi_policy_at_noisy_action, log_pi_sac_a4, log_pi_tanh_squashed,
@@ -32,6 +29,9 @@ use super::fig1::{
     population_violation_probability, sample_violation_probability, violates_sample_bound,
 };
 use super::order_stats::{eq15, uniform_order_stat_mean, ErrorLaw};
+use super::rule_bias::{
+    min_bias, min_bias_for_law, mst_bias_for_law, mst_bias_from_order_stats, thm2_mst,
+};
 use super::{ErrorModel, ParamError, PolicyModel, TaddModel};
 use crate::montecarlo::{estimate, estimate_rows, fill_uniform, Estimate};
 use crate::targets::{min_unchecked, mst_unchecked, tadd_unchecked};
@@ -62,8 +62,11 @@ pub fn row_level(rows: usize) -> f64 {
 /// The parameters of `opac theory`, unchecked.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TheoryConfig {
+    /// The critics' error half-width: errors are `U[-eps, eps]` (Sec. 6.2).
     pub eps: f64,
+    /// The discount.
     pub gamma: f64,
+    /// The entropy temperature of OPAC's and SAC's targets (Eq. 11, A.4).
     pub alpha: f64,
     /// The target policy's standard deviation.
     pub sigma: f64,
@@ -71,14 +74,19 @@ pub struct TheoryConfig {
     pub delta: f64,
     /// The noise clip (Table 4: 0.5).
     pub clip: f64,
+    /// TADD's weight of the clipped pair (Table 4: 0.95).
     pub beta: f64,
+    /// TADD's third-critic bias (A.5).
     pub lambda: f64,
     /// The policy mean (enters only the tanh-squashed entropy).
     pub mu: f64,
     /// The action bound `s` of a tanh-squashed policy `a = s tanh(u)`.
     pub action_scale: f64,
+    /// The largest ensemble of the M-indexed rows (rows run over `M = 2..=m_max`).
     pub m_max: usize,
+    /// Monte-Carlo samples per row (at least [`MIN_SAMPLES`]).
     pub samples: usize,
+    /// The base seed every row's stream derives from.
     pub seed: u64,
 }
 
@@ -107,16 +115,25 @@ impl Default for TheoryConfig {
 /// [`TheoryConfig`] after validation.
 #[derive(Debug, Clone, Copy)]
 pub struct CheckedConfig {
+    /// `eps` and `gamma`, with `M = m_max`.
     pub model: ErrorModel,
+    /// `mu`, `sigma`, `alpha`, `delta` and `clip`.
     pub policy: PolicyModel,
+    /// `beta` and `lambda`.
     pub tadd: TaddModel,
+    /// The tanh squashing bound, positive and finite.
     pub action_scale: f64,
+    /// The largest M, at least 2.
     pub m_max: usize,
+    /// Monte-Carlo samples per row, at least [`MIN_SAMPLES`].
     pub samples: usize,
+    /// The base seed.
     pub seed: u64,
 }
 
 impl TheoryConfig {
+    /// Validates every parameter: `m_max >= 2`, the [`ErrorModel`], [`PolicyModel`] and
+    /// [`TaddModel`] bounds, a positive `action_scale` and at least [`MIN_SAMPLES`] samples.
     pub fn check(&self) -> Result<CheckedConfig, ParamError> {
         if self.m_max < 2 {
             return Err(ParamError::TooFewEstimates {
@@ -164,6 +181,7 @@ pub enum Verdict {
 }
 
 impl Verdict {
+    /// How `opac theory` prints the verdict (refutations and failures in capitals).
     pub fn label(self) -> &'static str {
         match self {
             Verdict::Holds => "holds",
@@ -187,15 +205,23 @@ enum Check {
 /// One checked claim.
 #[derive(Debug, Clone, Serialize)]
 pub struct ClaimRow {
+    /// The claim's short id, e.g. `thm2_mst`.
     pub claim: &'static str,
+    /// The parameters of this row (`M`, `eps`, `gamma`, ...), as JSON.
     pub params: Map<String, Value>,
+    /// The paper's printed formula evaluated here, or `None` where the paper prints none.
     pub paper: Option<f64>,
+    /// Our closed form, or `None` for a claim checked by sampling only.
     pub closed_form: Option<f64>,
+    /// The Monte-Carlo estimate of the quantity.
     pub mc_mean: f64,
+    /// The estimate's 95% interval (the verdict uses the wider [`row_level`] one).
     pub mc_ci95: [f64; 2],
+    /// Monte-Carlo samples drawn.
     pub samples: usize,
     /// `verdict == holds`.
     pub holds: bool,
+    /// The row's [`Verdict`].
     pub verdict: Verdict,
     /// Whether the paper's number lies inside the row's interval (at [`row_level`]):
     /// `false` means sampling alone excludes it.

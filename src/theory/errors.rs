@@ -6,8 +6,8 @@
 //! kept literally; the others compose our checked pieces, so that a disagreement
 //! between the two shows where the paper's algebra (or reading) differs.
 
-use super::bias::{min_bias, thm2_mst};
 use super::entropy::{log_pi_opac_a3, log_pi_sac_a4};
+use super::rule_bias::{min_bias, thm2_mst};
 use super::{ErrorModel, ParamError, PolicyModel, TaddModel};
 use std::f64::consts::PI;
 

@@ -17,17 +17,20 @@
 //! M violates with positive probability; that probability has a one-dimensional
 //! integral ([`population_violation_probability`]).
 
-use super::bias::{min_bias, thm2_mst};
 use super::order_stats::ErrorLaw;
 use super::quadrature::integrate;
+use super::rule_bias::{min_bias, thm2_mst};
 use super::{ErrorModel, ParamError};
 use statrs::function::gamma::ln_gamma;
 
 /// One point of Figure 1a.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Fig1aPoint {
+    /// The ensemble size M.
     pub m: usize,
+    /// `E[Z_min^M] = -(M - 1) / (M + 1) eps gamma` (Sec. 6.2).
     pub min: f64,
+    /// `E[Z_mst^M] = (2 - M) / (M + 1) eps gamma` (Theorem 2).
     pub mst: f64,
 }
 

@@ -2,7 +2,7 @@
 //!
 //! - [`order_stats`]: `E[Y_(k)]` for iid uniform errors (Eq. 14-15) and, beyond the
 //!   paper, for any continuous error law by numerical integration.
-//! - [`bias`]: Theorem 2 (`E[Z_mst^M]`) and the min rule's bias (Sec. 6.2).
+//! - [`rule_bias`]: Theorem 2 (`E[Z_mst^M]`) and the min rule's bias (Sec. 6.2).
 //! - [`entropy`]: the `E[log pi]` terms of A.3 (OPAC) and A.4 (SAC), and what Algorithm 1
 //!   computes in practice.
 //! - [`errors`]: the expected target errors of OPAC (Eq. 13), SAC, TD3 and TADD (A.5).
@@ -13,53 +13,86 @@
 //! Parameters are validated once into [`ErrorModel`] and friends; every function here
 //! takes validated parameters and cannot fail.
 
-pub mod bias;
 pub mod claims;
 pub mod entropy;
 pub mod errors;
 pub mod fig1;
 pub mod order_stats;
 pub mod quadrature;
+pub mod rule_bias;
 
 use serde::Serialize;
 
 /// Why a theory parameter was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ParamError {
+    /// An ensemble smaller than the rule or formula needs (mst needs M >= 2).
     #[error("M must be at least {needed} for {what}, got {got}")]
     TooFewEstimates {
+        /// What needed them (a rule or an algorithm).
         what: &'static str,
+        /// The smallest M it takes.
         needed: usize,
+        /// The M given.
         got: usize,
     },
+    /// An order-statistic index outside `1..=M`.
     #[error("order statistic index k must lie in 1..=M ({m}), got {k}")]
-    OrderIndex { k: usize, m: usize },
+    OrderIndex {
+        /// The index asked for.
+        k: usize,
+        /// The number of draws.
+        m: usize,
+    },
+    /// The error half-width `eps` of Sec. 6.2 is not positive and finite.
     #[error(
         "eps (the half-width of the error interval) must be a positive finite number, got {0}"
     )]
     Eps(f64),
+    /// The discount `gamma` is outside `[0, 1)`.
     #[error("gamma must lie in [0, 1), got {0}")]
     Gamma(f64),
+    /// The entropy temperature `alpha` is negative or not finite.
     #[error("alpha (the entropy temperature) must be a non-negative finite number, got {0}")]
     Alpha(f64),
+    /// The policy's standard deviation `sigma` is not positive and finite.
     #[error("sigma (the policy standard deviation) must be a positive finite number, got {0}")]
     Sigma(f64),
+    /// The smoothing noise's standard deviation `delta` is negative or not finite.
     #[error("delta (the target-policy noise standard deviation) must be a non-negative finite number, got {0}")]
     Delta(f64),
+    /// The noise clip `c` is not positive and finite.
     #[error("the noise clip must be a positive finite number, got {0}")]
     Clip(f64),
+    /// TADD's `beta` is outside `[0, 1]`.
     #[error("beta must lie in [0, 1], got {0}")]
     Beta(f64),
+    /// TADD's third-critic bias `lambda` is not finite.
     #[error("lambda (the third critic's bias) must be a finite number, got {0}")]
     Lambda(f64),
+    /// The tanh squashing scale `s` is not positive and finite.
     #[error("the action scale must be a positive finite number, got {0}")]
     Scale(f64),
+    /// The policy mean `mu` is not finite.
     #[error("mu (the policy mean) must be a finite number, got {0}")]
     Mu(f64),
+    /// Too few Monte-Carlo samples to estimate a standard error.
     #[error("the number of Monte-Carlo samples must be at least {min} (got {got}): fewer cannot estimate a standard error")]
-    Samples { got: usize, min: usize },
+    Samples {
+        /// The number asked for.
+        got: usize,
+        /// The fewest accepted.
+        min: usize,
+    },
+    /// An ensemble larger than [`MAX_M`].
     #[error("M may be at most {max} here, got {got}")]
-    TooManyEstimates { got: usize, max: usize },
+    TooManyEstimates {
+        /// The M given.
+        got: usize,
+        /// The largest M accepted.
+        max: usize,
+    },
+    /// An [`ErrorLaw`](order_stats::ErrorLaw)'s scale is not positive and finite.
     #[error("the law's scale parameter must be a positive finite number, got {0}")]
     LawScale(f64),
 }
@@ -116,12 +149,15 @@ impl ErrorModel {
         }
     }
 
+    /// The number M of critics.
     pub fn m(&self) -> usize {
         self.m
     }
+    /// The half-width `eps` of the error interval `[-eps, eps]`.
     pub fn eps(&self) -> f64 {
         self.eps
     }
+    /// The discount `gamma`.
     pub fn gamma(&self) -> f64 {
         self.gamma
     }
@@ -171,18 +207,24 @@ impl PolicyModel {
         })
     }
 
+    /// The policy mean `mu`.
     pub fn mu(&self) -> f64 {
         self.mu
     }
+    /// The policy standard deviation `sigma`.
     pub fn sigma(&self) -> f64 {
         self.sigma
     }
+    /// The entropy temperature `alpha`.
     pub fn alpha(&self) -> f64 {
         self.alpha
     }
+    /// The smoothing noise's standard deviation `delta` (see [`entropy`] on the paper's
+    /// reading of it as a variance).
     pub fn delta(&self) -> f64 {
         self.delta
     }
+    /// The noise clip `c`: the noise is clipped to `[-c, c]`.
     pub fn clip(&self) -> f64 {
         self.clip
     }
@@ -207,9 +249,11 @@ impl TaddModel {
         }
         Ok(TaddModel { beta, lambda })
     }
+    /// The weight `beta` of `min(Q_1, Q_2)` in TADD's target.
     pub fn beta(&self) -> f64 {
         self.beta
     }
+    /// The bias `lambda` of the third critic (A.5 takes `lambda > 0`, an overestimate).
     pub fn lambda(&self) -> f64 {
         self.lambda
     }

@@ -22,24 +22,37 @@ use statrs::statistics::Distribution;
 #[serde(tag = "law", rename_all = "lowercase")]
 pub enum ErrorLaw {
     /// `U[-eps, eps]`, the paper's assumption (Sec. 6.2).
-    Uniform { eps: f64 },
+    Uniform {
+        /// The half-width.
+        eps: f64,
+    },
     /// `N(0, sigma^2)`.
-    Normal { sigma: f64 },
+    Normal {
+        /// The standard deviation.
+        sigma: f64,
+    },
     /// Laplace with scale `b` (density `exp(-|x|/b) / (2b)`), heavier tails than normal.
-    Laplace { b: f64 },
+    Laplace {
+        /// The scale.
+        b: f64,
+    },
 }
 
 impl ErrorLaw {
+    /// `U[-eps, eps]`; refuses an `eps` that is not positive and finite.
     pub fn uniform(eps: f64) -> Result<Self, ParamError> {
         check_scale(eps).map(|eps| ErrorLaw::Uniform { eps })
     }
+    /// `N(0, sigma^2)`; refuses a `sigma` that is not positive and finite.
     pub fn normal(sigma: f64) -> Result<Self, ParamError> {
         check_scale(sigma).map(|sigma| ErrorLaw::Normal { sigma })
     }
+    /// Laplace(0, `b`); refuses a `b` that is not positive and finite.
     pub fn laplace(b: f64) -> Result<Self, ParamError> {
         check_scale(b).map(|b| ErrorLaw::Laplace { b })
     }
 
+    /// The law's lowercase name, as in the JSON tag and reports.
     pub fn name(&self) -> &'static str {
         match self {
             ErrorLaw::Uniform { .. } => "uniform",
@@ -66,6 +79,7 @@ impl ErrorLaw {
         }
     }
 
+    /// The density `f(x)`.
     pub fn pdf(&self, x: f64) -> f64 {
         match *self {
             ErrorLaw::Uniform { eps } => {
@@ -80,6 +94,7 @@ impl ErrorLaw {
         }
     }
 
+    /// The distribution function `F(x) = P(Y <= x)`.
     pub fn cdf(&self, x: f64) -> f64 {
         match *self {
             ErrorLaw::Uniform { eps } => ((x + eps) / (2.0 * eps)).clamp(0.0, 1.0),

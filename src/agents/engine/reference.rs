@@ -1,9 +1,20 @@
-//! The plain reference step: [`Engine::update`] as the deep engine first wrote it
-//! (every tensor read through `as_vec`, gradients copied out, Adam and Polyak on copied
-//! vectors, fresh TADD snapshots, dfdx's own ops for every layer), kept verbatim so
-//! that tests can check that every optimisation of the real step computes the same
-//! thing: same parameters and batch in, bit-identical parameters, optimiser states and
-//! metrics out on dfdx's own `gemm`, and equal to rounding on the fast kernels.
+//! The plain reference step, compiled for tests only: [`Engine::update`] as the deep
+//! engine first wrote it, so that tests can check that every optimisation of the real
+//! step computes the same thing: same parameters and batch in, bit-identical
+//! parameters, optimiser states and metrics out on dfdx's own `gemm`, and equal to
+//! rounding on the fast kernels.
+//!
+//! What it checks independently, written here a second time in the plain form: the
+//! layers through dfdx's own ops (product, broadcast bias, ReLU; no fused op), every
+//! tensor read through `as_vec`, the critic and actor losses and their gradients copied
+//! out, Adam's step as a scalar loop on copied vectors, Polyak on copied vectors, and
+//! fresh TADD snapshots.
+//!
+//! What it shares with the engine, by calling the engine's own functions: the target
+//! actions with their smoothing noise (`Engine::next_actions`), the target critics'
+//! values (`Engine::target_values`), the target rule ([`crate::targets`]) and the soft
+//! TD target ([`super::soft_td_targets`]). Those have tests of their own; here they are
+//! not checked a second time.
 
 use super::*;
 
@@ -58,65 +69,13 @@ fn polyak_reference(target: &mut [&mut Mat], online: &[&Mat], tau: f32) {
 }
 
 impl Engine {
-    fn next_actions_reference(&mut self, next_obs: &Mat, n: usize) -> (Vec<f32>, Option<Vec<f32>>) {
-        let actor = self.actor_target.as_ref().unwrap_or(&self.actor);
-        let (mut a, log_pi) = if self.gaussian() {
-            let kappa = mat(
-                &self.dev,
-                randn(&mut self.rng, n * self.act_dim),
-                n,
-                self.act_dim,
-            );
-            let (a, lp) = actor.sample::<Frozen>(next_obs.clone(), &kappa, &self.bounds);
-            (a.as_vec(), Some(lp.as_vec()))
-        } else {
-            let a = actor.deterministic::<Frozen>(next_obs.clone(), &self.bounds);
-            (a.as_vec(), None)
-        };
-        let mut rng = self.rng.clone();
-        self.add_noise(
-            &mut a,
-            self.spec.policy_noise,
-            Some(self.spec.noise_clip),
-            &mut rng,
-        );
-        self.rng = rng;
-        (a, if self.soft() { log_pi } else { None })
-    }
-
-    fn target_values_reference(&self, sa_next: &Mat, n: usize) -> Vec<f32> {
-        let width = self.rule.n_values();
-        let mut columns: Vec<Vec<f32>> = Vec::with_capacity(width);
-        if self.history.is_empty() {
-            for t in &self.critic_targets {
-                columns.push(t.forward(sa_next.clone()).as_vec());
-            }
-        } else {
-            for t in &self.critic_targets[..2] {
-                columns.push(t.forward(sa_next.clone()).as_vec());
-            }
-            for hist in &self.history {
-                for t in hist {
-                    columns.push(t.forward(sa_next.clone()).as_vec());
-                }
-            }
-        }
-        debug_assert_eq!(columns.len(), width);
-        let mut rows = vec![0.0; n * width];
-        for (j, col) in columns.iter().enumerate() {
-            for (i, v) in col.iter().enumerate() {
-                rows[i * width + j] = *v;
-            }
-        }
-        rows
-    }
-
     /// The reference of [`Engine::update`] (the same iteration of Algorithm 1's inner
     /// loop).
     pub fn update_reference(&mut self, batch: &Batch) -> Result<Metrics, EngineError> {
-        crate::agents::linear::with_kernels(crate::agents::linear::Kernels::Dfdx, || {
-            self.update_reference_inner(batch)
-        })
+        crate::agents::kernels::linear::with_kernels(
+            crate::agents::kernels::linear::Kernels::Dfdx,
+            || self.update_reference_inner(batch),
+        )
     }
 
     fn update_reference_inner(&mut self, batch: &Batch) -> Result<Metrics, EngineError> {
@@ -136,14 +95,14 @@ impl Engine {
 
         // 1. The target, tape-free.
         let next_obs = mat(&self.dev, batch.next_obs.clone(), n, od);
-        let (a_next, log_pi_next) = self.next_actions_reference(&next_obs, n);
+        let (a_next, log_pi_next) = self.next_actions(&next_obs, n);
         let sa_next = mat(
             &self.dev,
             concat_rows(&batch.next_obs, od, &a_next, ad),
             n,
             od + ad,
         );
-        let q_next = self.target_values_reference(&sa_next, n);
+        let q_next = self.target_values(&sa_next, n);
         let reward: Vec<f32> = batch
             .reward
             .iter()
@@ -300,8 +259,8 @@ impl Engine {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agents::bench::random_replay;
-    use crate::agents::linear::{with_kernels, Kernels};
+    use crate::agents::kernels::linear::{with_kernels, Kernels};
+    use crate::agents::measure::bench::random_replay;
     use crate::agents::replay::ReplayBuffer;
     use crate::agents::spec::Algo;
 

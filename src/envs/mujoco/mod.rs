@@ -30,7 +30,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal, Uniform};
 
-use super::{check_action, Env, EnvError, EnvSpec, Info, PhysState, Step};
+use crate::envs::api::{check_action, Env, EnvError, EnvSpec, Info, PhysState, Step};
 pub use tasks::{np_sum, Noise, Task};
 
 /// The environment variable that overrides where the task models are looked up.
@@ -189,6 +189,7 @@ impl MujocoEnv {
         })
     }
 
+    /// The task simulated.
     pub fn task(&self) -> Task {
         self.task
     }
@@ -198,6 +199,7 @@ impl MujocoEnv {
         self.dt
     }
 
+    /// MuJoCo steps per environment step ([`Task::frame_skip`]).
     pub fn frame_skip(&self) -> usize {
         self.frame_skip
     }
@@ -364,6 +366,7 @@ pub struct BarePhysics {
 }
 
 impl BarePhysics {
+    /// A fresh simulation of `task`'s shared model ([`shared_model`]).
     pub fn new(task: Task) -> Result<Self, EnvError> {
         let data = MjData::new(shared_model(task)?);
         Ok(BarePhysics {
@@ -372,6 +375,8 @@ impl BarePhysics {
         })
     }
 
+    /// One environment step of bare physics, unchecked: panics unless `action` has the
+    /// task's `nu` entries.
     pub fn step(&mut self, action: &[f64]) {
         self.data.ctrl_mut().copy_from_slice(action);
         for _ in 0..self.frame_skip {
@@ -380,6 +385,7 @@ impl BarePhysics {
         self.data.rne_post_constraint();
     }
 
+    /// The current `qpos` and `qvel`.
     pub fn state(&self) -> PhysState {
         PhysState {
             qpos: self.data.qpos().to_vec(),

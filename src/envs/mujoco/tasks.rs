@@ -9,16 +9,22 @@ use std::sync::Arc;
 
 use mujoco_rs::prelude::{MjData, MjModel};
 
-use crate::envs::{EnvError, Info};
+use crate::envs::api::{EnvError, Info};
 
 /// The six tasks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Task {
+    /// `Ant-v5`: a four-legged walker.
     Ant,
+    /// `HalfCheetah-v5`: a planar runner that cannot fall.
     HalfCheetah,
+    /// `Hopper-v5`: a planar one-legged hopper.
     Hopper,
+    /// `Humanoid-v5`: a 3-D biped.
     Humanoid,
+    /// `InvertedPendulum-v5`: a cart-pole to keep upright.
     InvertedPendulum,
+    /// `Walker2d-v5`: a planar biped.
     Walker2d,
 }
 
@@ -60,6 +66,7 @@ const HEALTHY_REWARD: f64 = 1.0;
 const FORWARD_WEIGHT: f64 = 1.0;
 
 impl Task {
+    /// The six tasks, in [`crate::envs::TASKS`]'s order.
     pub const ALL: [Task; 6] = [
         Task::Ant,
         Task::HalfCheetah,
@@ -81,6 +88,7 @@ impl Task {
         }
     }
 
+    /// The task with Gymnasium id `name`, if any.
     pub fn from_name(name: &str) -> Option<Task> {
         Task::ALL.into_iter().find(|t| t.name() == name)
     }
@@ -128,6 +136,7 @@ impl Task {
         }
     }
 
+    /// The length of the observation vector, as Gymnasium's v5 defaults build it.
     pub fn obs_dim(self) -> usize {
         let (nq, nv, _) = self.sizes();
         let bodies = self.nbody() - 1;
@@ -141,6 +150,8 @@ impl Task {
         }
     }
 
+    /// Gymnasium's default `reset_noise_scale`: the spread of the noise `reset` adds to
+    /// the initial `qpos` and `qvel`.
     pub fn reset_noise_scale(self) -> f64 {
         match self {
             Task::InvertedPendulum | Task::Humanoid => 1e-2,
@@ -149,53 +160,12 @@ impl Task {
         }
     }
 
+    /// The law of `reset`'s `qvel` noise (normal for HalfCheetah and Ant, uniform for the
+    /// others, as in Gymnasium).
     pub fn qvel_noise(self) -> Noise {
         match self {
             Task::HalfCheetah | Task::Ant => Noise::Normal,
             _ => Noise::Uniform,
-        }
-    }
-
-    /// The `info` keys of a step, in Gymnasium's order. Humanoid's array-valued
-    /// `tendon_length`/`tendon_velocity` appear element-wise as `name[i]`.
-    pub fn info_keys(self) -> &'static [&'static str] {
-        match self {
-            Task::InvertedPendulum => &["reward_survive"],
-            Task::Hopper | Task::Walker2d => &[
-                "x_position",
-                "z_distance_from_origin",
-                "x_velocity",
-                "reward_forward",
-                "reward_ctrl",
-                "reward_survive",
-            ],
-            Task::HalfCheetah => &["x_position", "x_velocity", "reward_forward", "reward_ctrl"],
-            Task::Ant => &[
-                "x_position",
-                "y_position",
-                "distance_from_origin",
-                "x_velocity",
-                "y_velocity",
-                "reward_forward",
-                "reward_ctrl",
-                "reward_contact",
-                "reward_survive",
-            ],
-            Task::Humanoid => &[
-                "x_position",
-                "y_position",
-                "tendon_length[0]",
-                "tendon_length[1]",
-                "tendon_velocity[0]",
-                "tendon_velocity[1]",
-                "distance_from_origin",
-                "x_velocity",
-                "y_velocity",
-                "reward_survive",
-                "reward_forward",
-                "reward_ctrl",
-                "reward_contact",
-            ],
         }
     }
 }

@@ -8,23 +8,32 @@
 //!
 //! Its state is plain `Vec<f32>`s so that checkpoints can store it exactly.
 
-use super::nets::Mat;
-use super::simd::elementwise_avx512;
+use crate::agents::kernels::simd::elementwise_avx512;
+use crate::agents::tensor::Mat;
 use dfdx::shapes::HasShape;
 use serde::{Deserialize, Serialize};
 
+/// Adam (Kingma and Ba 2015) over a list of parameters:
+/// `m <- b1 m + (1 - b1) g`, `v <- b2 v + (1 - b2) g^2`,
+/// `p <- p - lr (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)`.
+/// The moments are tensors of the checkpoint; the rest is its JSON.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Adam {
+    /// The learning rate.
     pub lr: f32,
+    /// The first moment's decay (0.9).
     pub beta1: f32,
+    /// The second moment's decay (0.999).
     pub beta2: f32,
+    /// Added to the root of the second moment (1e-8).
     pub eps: f32,
     /// Steps taken (t).
     pub t: u64,
-    /// First and second moments, one buffer per parameter.
+    /// First moments, one buffer per parameter.
     #[serde(skip)]
     pub m: Vec<Vec<f32>>,
     #[serde(skip)]
+    /// Second moments, one buffer per parameter.
     pub v: Vec<Vec<f32>>,
 }
 

@@ -1,283 +1,30 @@
-//! Running a sweep: deciding per run whether to skip, start or resume it, and running the
-//! `opac train` processes, `jobs` at a time on this machine or one per Slurm array task.
-//!
-//! The sweep folder holds `sweep.json` (the manifest: steps, the flags passed through to
-//! `opac train`, and every run any call has planned), one run folder per run, and
-//! `logs/` with each run's output. A sweep never overwrites a run: a finished run is
-//! skipped, an interrupted one resumed from its last checkpoint, and a folder that is not
-//! a run of this sweep's settings stops the sweep before anything starts.
+//! The local process pool: `opac train` processes, `jobs` at a time on this machine (or
+//! one per Slurm array task), under a lock on the sweep folder.
 
-use super::plan::{resume_args, Plan, PlanError, RunSpec};
-use super::run_dir::{self, Condition, RunDirError};
-use serde::{Deserialize, Serialize};
+use crate::experiments::plan::{Plan, RunSpec};
+use crate::experiments::slurm::{self, SlurmError};
+use crate::experiments::sweep::decide::{
+    check_manifest, decide, decide_all, io_err, record_plan, Action, SweepError, LOGS,
+};
+use crate::run_folder::{self, State, Status};
 use std::fs::OpenOptions;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-pub const MANIFEST: &str = "sweep.json";
+/// `sweep.lock`: held while a local sweep runs.
 pub const LOCK: &str = "sweep.lock";
-pub const LOGS: &str = "logs";
-
-/// Why a sweep stopped or refused to start.
-#[derive(Debug, thiserror::Error)]
-pub enum SweepError {
-    #[error(transparent)]
-    Plan(#[from] PlanError),
-    #[error(transparent)]
-    RunDir(#[from] RunDirError),
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path} is not a sweep manifest: {message}")]
-    BadManifest { path: PathBuf, message: String },
-    #[error(
-        "{path} was swept with {theirs}; this call asks {ours}. A sweep folder holds runs \
-         of one setting: use another --out"
-    )]
-    ManifestMismatch {
-        path: PathBuf,
-        theirs: String,
-        ours: String,
-    },
-    #[error(
-        "{} run folder(s) cannot be used, so nothing was started:\n{}",
-        .0.len(),
-        .0.join("\n")
-    )]
-    Unusable(Vec<String>),
-    #[error(
-        "another sweep ({holder}) holds {path}; if no sweep is running on this folder, \
-         remove the file"
-    )]
-    Locked { path: PathBuf, holder: String },
-    #[error("cannot start the trainer {program}: {source}")]
-    Spawn {
-        program: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("array task {index} is out of range: the sweep has {len} runs (0..{len})")]
-    TaskIndex { index: usize, len: usize },
-    #[error(
-        "Slurm job(s) {} of this sweep are still queued or running; wait for them or \
-         cancel them (scancel) first, so that no run is driven twice",
-        .0.join(", ")
-    )]
-    SlurmJobsActive(Vec<String>),
-    #[error("--jobs must be at least 1")]
-    ZeroJobs,
-    #[error("{} of {total} runs failed:\n{}", .failed.len(), .failed.join("\n"))]
-    RunsFailed { failed: Vec<String>, total: usize },
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> SweepError + '_ {
-    move |source| SweepError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-/// `sweep.json`: the settings every run of the folder shares, and the runs planned.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Manifest {
-    pub steps: u64,
-    pub train_args: Vec<String>,
-    pub runs: Vec<RunSpec>,
-}
-
-impl Manifest {
-    pub fn read(out: &Path) -> Result<Option<Manifest>, SweepError> {
-        let path = out.join(MANIFEST);
-        match std::fs::read_to_string(&path) {
-            Ok(text) => {
-                serde_json::from_str(&text)
-                    .map(Some)
-                    .map_err(|e| SweepError::BadManifest {
-                        path,
-                        message: e.to_string(),
-                    })
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(SweepError::Io { path, source: e }),
-        }
-    }
-
-    /// Checks that `plan` shares the manifest's settings.
-    fn check(&self, plan: &Plan, path: &Path) -> Result<(), SweepError> {
-        if self.steps != plan.steps || self.train_args != plan.train_args {
-            let describe = |steps: u64, args: &[String]| {
-                format!("--steps {steps} and train flags [{}]", args.join(" "))
-            };
-            return Err(SweepError::ManifestMismatch {
-                path: path.to_path_buf(),
-                theirs: describe(self.steps, &self.train_args),
-                ours: describe(plan.steps, &plan.train_args),
-            });
-        }
-        Ok(())
-    }
-}
-
-/// Checks `plan` against `out/sweep.json`, if there is one, without writing anything.
-pub fn check_manifest(plan: &Plan, out: &Path) -> Result<(), SweepError> {
-    match Manifest::read(out)? {
-        Some(m) => m.check(plan, &out.join(MANIFEST)),
-        None => Ok(()),
-    }
-}
-
-/// Checks `plan` against `out/sweep.json` and records its runs there (creating `out`).
-pub fn record_plan(plan: &Plan, out: &Path) -> Result<Manifest, SweepError> {
-    std::fs::create_dir_all(out).map_err(io_err(out))?;
-    let path = out.join(MANIFEST);
-    let mut manifest = match Manifest::read(out)? {
-        Some(m) => {
-            m.check(plan, &path)?;
-            m
-        }
-        None => Manifest {
-            steps: plan.steps,
-            train_args: plan.train_args.clone(),
-            runs: Vec::new(),
-        },
-    };
-    let before = manifest.runs.len();
-    for run in plan.runs() {
-        if !manifest.runs.contains(&run) {
-            manifest.runs.push(run);
-        }
-    }
-    if manifest.runs.len() != before || !path.exists() {
-        let tmp = out.join(format!(".{MANIFEST}.{}", std::process::id()));
-        let text = serde_json::to_string_pretty(&manifest).expect("a manifest serialises");
-        std::fs::write(&tmp, text + "\n").map_err(io_err(&tmp))?;
-        std::fs::rename(&tmp, &path).map_err(io_err(&path))?;
-    }
-    Ok(manifest)
-}
-
-/// What to do with one run.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Action {
-    Skip {
-        step: u64,
-    },
-    Start {
-        args: Vec<String>,
-    },
-    Resume {
-        args: Vec<String>,
-        step: Option<u64>,
-    },
-    /// The folder was made but never checkpointed: start again, replacing it.
-    Restart {
-        args: Vec<String>,
-    },
-}
-
-impl Action {
-    pub fn describe(&self) -> String {
-        match self {
-            Action::Skip { step } => format!("skip (finished at step {step})"),
-            Action::Start { .. } => "start".to_string(),
-            Action::Resume { step: Some(s), .. } => format!("resume (from step {s})"),
-            Action::Resume { step: None, .. } => "resume".to_string(),
-            Action::Restart { .. } => "restart (stopped before its first checkpoint)".to_string(),
-        }
-    }
-
-    pub fn args(&self) -> Option<&[String]> {
-        match self {
-            Action::Skip { .. } => None,
-            Action::Start { args } | Action::Resume { args, .. } | Action::Restart { args } => {
-                Some(args)
-            }
-        }
-    }
-}
-
-/// The settings `config.json` must agree with for a run to be skipped or resumed.
-fn expected_config(plan: &Plan, run: &RunSpec) -> Vec<(&'static str, serde_json::Value)> {
-    vec![
-        ("env", serde_json::json!(run.task)),
-        ("algo", serde_json::json!(run.variant.algo.name())),
-        ("seed", serde_json::json!(run.seed)),
-        ("steps", serde_json::json!(plan.steps)),
-        ("critics", serde_json::json!(run.variant.critics)),
-        ("target_rule", serde_json::json!(run.variant.rule.name())),
-    ]
-}
-
-/// Decides what to do with `run`, whose folder is `dir`. A folder that is not a run, or
-/// one made with other settings, is an error (a description of why).
-pub fn decide(plan: &Plan, run: &RunSpec, dir: &Path) -> Result<Action, String> {
-    let condition = run_dir::inspect(dir).map_err(|e| format!("{}: {e}", run.name()))?;
-    if matches!(condition, Condition::Absent) {
-        return Ok(Action::Start {
-            args: plan.fresh_args(run, dir),
-        });
-    }
-    if matches!(condition, Condition::Foreign) {
-        return Err(format!(
-            "{}: {} exists but is not an `opac train` run folder (no {})",
-            run.name(),
-            dir.display(),
-            run_dir::CONFIG
-        ));
-    }
-    let config = run_dir::read_config(dir)
-        .map_err(|e| format!("{}: {e}", run.name()))?
-        .unwrap_or(serde_json::Value::Null);
-    let differences = run_dir::config_differences(&config, &expected_config(plan, run));
-    if !differences.is_empty() {
-        return Err(format!(
-            "{}: made with other settings: {}",
-            run.name(),
-            differences.join("; ")
-        ));
-    }
-    Ok(match condition {
-        Condition::Finished { step } => Action::Skip { step },
-        Condition::Resumable { step } => Action::Resume {
-            args: resume_args(dir),
-            step,
-        },
-        Condition::NoCheckpoint => {
-            let mut args = plan.fresh_args(run, dir);
-            args.push("--force".to_string());
-            Action::Restart { args }
-        }
-        Condition::Absent | Condition::Foreign => unreachable!("handled above"),
-    })
-}
-
-/// Decides every run, or refuses the sweep naming every unusable folder.
-pub fn decide_all(plan: &Plan, out: &Path) -> Result<Vec<(RunSpec, Action)>, SweepError> {
-    let mut decided = Vec::new();
-    let mut unusable = Vec::new();
-    for run in plan.runs() {
-        match decide(plan, &run, &out.join(run.rel_dir())) {
-            Ok(action) => decided.push((run, action)),
-            Err(why) => unusable.push(why),
-        }
-    }
-    if unusable.is_empty() {
-        Ok(decided)
-    } else {
-        Err(SweepError::Unusable(unusable))
-    }
-}
 
 /// The process that trains: `opac` itself unless a test names another program.
 #[derive(Debug, Clone)]
 pub struct Trainer {
+    /// The program, run as `PROGRAM train ...`.
     pub program: PathBuf,
 }
 
 impl Trainer {
+    /// This process's own executable.
     pub fn current_exe() -> Result<Self, SweepError> {
         let program = std::env::current_exe().map_err(|e| SweepError::Io {
             path: PathBuf::from("(current executable)"),
@@ -307,6 +54,7 @@ fn hostname() -> String {
 }
 
 impl SweepLock {
+    /// Takes `out/sweep.lock`, or says who holds it; released when dropped.
     pub fn acquire(out: &Path) -> Result<SweepLock, SweepError> {
         let path = out.join(LOCK);
         let me = format!("pid {} on {}", std::process::id(), hostname());
@@ -356,6 +104,7 @@ impl Drop for SweepLock {
 pub struct LocalOptions {
     /// Runs at a time, each its own process.
     pub jobs: usize,
+    /// The program each run is trained with.
     pub trainer: Trainer,
     /// How often running processes are checked.
     pub poll: Duration,
@@ -364,8 +113,11 @@ pub struct LocalOptions {
 /// What a local sweep did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Outcome {
+    /// Runs already finished, by name (`label/task/seed-s`).
     pub skipped: Vec<String>,
+    /// Runs that finished in this call, by name.
     pub completed: Vec<String>,
+    /// Runs that failed, by name, with why and their log.
     pub failed: Vec<String>,
 }
 
@@ -423,15 +175,18 @@ fn judge(dir: &Path, status: ExitStatus) -> Result<(), String> {
             None => "was killed by a signal".to_string(),
         });
     }
-    match run_dir::read_status(dir) {
-        Ok(Some(s)) if s.state == run_dir::State::Finished => Ok(()),
+    match Status::read(dir) {
+        Ok(Some(s)) if s.state == State::Finished => Ok(()),
         Ok(Some(s)) => Err(format!(
             "exited cleanly but {} says it is at step {} of {}",
-            run_dir::STATUS,
+            run_folder::STATUS,
             s.step,
             s.total_steps
         )),
-        Ok(None) => Err(format!("exited cleanly but wrote no {}", run_dir::STATUS)),
+        Ok(None) => Err(format!(
+            "exited cleanly but wrote no {}",
+            run_folder::STATUS
+        )),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -450,11 +205,11 @@ pub fn run_local(
     }
     record_plan(plan, out)?;
     let _lock = SweepLock::acquire(out)?;
-    match super::slurm::active_jobs(out) {
+    match slurm::active_jobs(out) {
         Ok(active) if !active.is_empty() => return Err(SweepError::SlurmJobsActive(active)),
         Ok(_) => {}
         // No Slurm here (a folder copied from a cluster, say): nothing to check against.
-        Err(super::slurm::SlurmError::NoSqueue(_)) => {}
+        Err(SlurmError::NoSqueue(_)) => {}
         Err(e) => {
             let _ = writeln!(
                 progress,

@@ -13,11 +13,12 @@
 //!    `alpha log pi`), alpha (`J(alpha)`, Sec. 5), and the Polyak update of every target
 //!    network.
 
-use super::adam::Adam;
-use super::nets::{all_finite, copy_values, mat, polyak, Mat, Mlp};
-use super::policy::{Actor, Bounds, Frozen, Mode, Scalar, Train};
-use super::replay::Batch;
-use super::spec::{ActorQ, PolicyKind, Spec, SpecError};
+use crate::agents::nets::adam::Adam;
+use crate::agents::nets::policy::{Actor, Bounds, Frozen, Mode, Scalar, Train};
+use crate::agents::nets::{all_finite, copy_values, polyak, Mlp};
+use crate::agents::replay::Batch;
+use crate::agents::spec::{ActorQ, CheckedSpec, PolicyKind, Spec, SpecError};
+use crate::agents::tensor::{mat, Mat};
 use crate::targets::TargetRule;
 use dfdx::prelude::*;
 use rand::{Rng, SeedableRng};
@@ -26,15 +27,24 @@ use rand_distr::StandardNormal;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
+#[cfg(test)]
 mod reference;
 
 /// Why an update or the engine's construction failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EngineError {
+    /// The spec was refused.
     #[error(transparent)]
     Spec(#[from] SpecError),
+    /// A loss or parameter became NaN or infinite.
     #[error("non-finite {what} at update {update}")]
-    Diverged { what: &'static str, update: u64 },
+    Diverged {
+        /// What went non-finite.
+        what: &'static str,
+        /// The update it happened at.
+        update: u64,
+    },
+    /// The batch's arrays disagree with its length or the engine's sizes.
     #[error("batch sizes disagree: {0}")]
     Shape(String),
 }
@@ -46,6 +56,7 @@ pub struct Metrics {
     pub critic_loss: f32,
     /// The actor's loss, when it was updated.
     pub actor_loss: Option<f32>,
+    /// The temperature alpha after the update.
     pub alpha: f32,
     /// Mean of `Q_1(s, a)` over the batch.
     pub mean_q: f32,
@@ -119,27 +130,27 @@ fn randn(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
 /// The whole learning state of one agent.
 #[derive(Debug, Clone)]
 pub struct Engine {
-    pub spec: Spec,
-    pub rule: TargetRule,
-    pub bounds: Bounds,
-    pub obs_dim: usize,
-    pub act_dim: usize,
-    pub actor: Actor,
-    pub actor_target: Option<Actor>,
-    pub critics: Vec<Mlp>,
-    pub critic_targets: Vec<Mlp>,
+    pub(crate) spec: CheckedSpec,
+    pub(crate) rule: TargetRule,
+    pub(crate) bounds: Bounds,
+    pub(crate) obs_dim: usize,
+    pub(crate) act_dim: usize,
+    pub(crate) actor: Actor,
+    pub(crate) actor_target: Option<Actor>,
+    pub(crate) critics: Vec<Mlp>,
+    pub(crate) critic_targets: Vec<Mlp>,
     /// For each critic past the second, under TADD: its last K target networks, oldest
     /// first (the newest is the current target). Empty otherwise.
-    pub history: Vec<VecDeque<Mlp>>,
-    pub actor_opt: Adam,
-    pub critic_opts: Vec<Adam>,
-    pub log_alpha: f32,
-    pub alpha_opt: Adam,
-    pub target_entropy: f32,
+    pub(crate) history: Vec<VecDeque<Mlp>>,
+    pub(crate) actor_opt: Adam,
+    pub(crate) critic_opts: Vec<Adam>,
+    pub(crate) log_alpha: f32,
+    pub(crate) alpha_opt: Adam,
+    pub(crate) target_entropy: f32,
     /// Updates done (Algorithm 1's t, counted over updates).
-    pub updates: u64,
+    pub(crate) updates: u64,
     /// Noise of the targets and of the actor's re-parameterised samples.
-    pub rng: ChaCha8Rng,
+    pub(crate) rng: ChaCha8Rng,
     dev: Cpu,
 }
 
@@ -152,10 +163,10 @@ impl Engine {
         act_high: &[f64],
         seed: u64,
     ) -> Result<Engine, EngineError> {
-        spec.check()?;
+        let spec = spec.check()?;
         let rule = spec.rule()?;
         let act_dim = act_low.len();
-        let dev = super::nets::device();
+        let dev = crate::agents::tensor::device();
         let mut init = ChaCha8Rng::seed_from_u64(seed);
         let gaussian = spec.policy == PolicyKind::Gaussian;
         let actor = Actor::new(
@@ -210,6 +221,7 @@ impl Engine {
         })
     }
 
+    /// The temperature `alpha = exp(log alpha)`.
     pub fn alpha(&self) -> f32 {
         self.log_alpha.exp()
     }
@@ -242,6 +254,50 @@ impl Engine {
     }
 
     /// The behaviour action at `obs` (Algorithm 1: `a ~ pi(.|s) + eta`, clipped).
+    /// Updates done so far (Algorithm 1's t, counted over updates).
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The checked hyper-parameters.
+    pub fn spec(&self) -> &Spec {
+        &self.spec
+    }
+
+    /// The target rule over the target critics.
+    pub fn rule(&self) -> &TargetRule {
+        &self.rule
+    }
+
+    /// The actor `pi_theta`.
+    pub fn actor(&self) -> &Actor {
+        &self.actor
+    }
+
+    /// The target actor `pi_theta'`, where the algorithm has one (not SAC).
+    pub fn actor_target(&self) -> Option<&Actor> {
+        self.actor_target.as_ref()
+    }
+
+    /// The critics `Q_phi_1..M`.
+    pub fn critics(&self) -> &[Mlp] {
+        &self.critics
+    }
+
+    /// The target critics `Q_phi'_1..M`.
+    pub fn critic_targets(&self) -> &[Mlp] {
+        &self.critic_targets
+    }
+
+    /// Under TADD, for each critic past the second, its last K target networks, oldest
+    /// first; empty otherwise.
+    pub fn history(&self) -> &[VecDeque<Mlp>] {
+        &self.history
+    }
+
+    /// The behaviour action at `obs`: a sample of `pi(.|s)` (Gaussian actors) or
+    /// `mu(s)` (deterministic ones), plus the exploration noise
+    /// `N(0, sigma)` in half-range units, clipped to the action box (Algorithm 1, step 4).
     pub fn act(&self, obs: &[f64], rng: &mut ChaCha8Rng) -> Vec<f64> {
         let s = mat(
             &self.dev,
@@ -332,7 +388,39 @@ impl Engine {
         rows
     }
 
-    /// One iteration of Algorithm 1's inner loop on `batch`.
+    /// One iteration of Algorithm 1's inner loop on `batch` (steps 7-13): the soft TD
+    /// targets `y = c r + gamma (1 - d) (rule(Q'_1..Q'_M)(s', a') - alpha log pi(a~|s'))`
+    /// (Eq. 11 with the rule of Sec. 6), one Adam step per critic on
+    /// `mean (Q_i(s, a) - y)^2`, and every D-th update the actor, alpha and Polyak.
+    ///
+    /// ```
+    /// use opac::agents::replay::ReplayBuffer;
+    /// use opac::agents::{Algo, Engine, Spec};
+    /// use rand::SeedableRng;
+    ///
+    /// // OPAC's preset, small: 2 x 32 units, batches of 8, on a 3-D observation and a
+    /// // 1-D action in [-2, 2].
+    /// let mut spec = Spec::preset(Algo::Opac);
+    /// spec.hidden = vec![32, 32];
+    /// spec.batch_size = 8;
+    /// let mut engine = Engine::new(spec, 3, &[-2.0], &[2.0], 0)?;
+    ///
+    /// let mut replay = ReplayBuffer::new(64, 3, 1, None);
+    /// for i in 0..64 {
+    ///     let s = [i as f64 / 64.0, 0.5, -0.5];
+    ///     let terminated = i % 16 == 15;
+    ///     replay.push(&s, &[1.0], 1.0, &s, terminated, false, None);
+    /// }
+    /// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    /// let m = engine.update(&replay.sample(8, &mut rng))?;
+    /// assert!(m.critic_loss.is_finite() && m.critic_loss > 0.0);
+    /// // D = 2: the actor waits for the second update.
+    /// assert!(m.actor_loss.is_none());
+    /// let m = engine.update(&replay.sample(8, &mut rng))?;
+    /// assert!(m.actor_loss.is_some());
+    /// assert_eq!(engine.updates(), 2);
+    /// # Ok::<(), opac::agents::EngineError>(())
+    /// ```
     pub fn update(&mut self, batch: &Batch) -> Result<Metrics, EngineError> {
         self.update_timed(batch, &mut PhaseTimes::default())
     }
@@ -659,6 +747,7 @@ impl Engine {
         out
     }
 
+    /// The optimisers, named as [`Engine::named_optimisers`], for restoring them.
     pub fn named_optimisers_mut(&mut self) -> Vec<(String, &mut Adam)> {
         let mut out = vec![("opt.actor".to_string(), &mut self.actor_opt)];
         for (i, o) in self.critic_opts.iter_mut().enumerate() {

@@ -1,5 +1,5 @@
 //! Figure 2 of the paper from the runs' `bias.csv` files (written by
-//! `opac train --bias-every`, see [`crate::agents::bias`]).
+//! `opac train --bias-every`, see [`crate::agents::measure::q_bias`]).
 //!
 //! Per run and measurement step, the mean over the measured states of the true and of the
 //! predicted Q-value; per (task, algorithm), the mean of those across the seeds that
@@ -9,13 +9,18 @@
 //! [`BIAS_SUMMARY_CSV`]. Runs without `bias.csv` are skipped; an unreadable one is named
 //! in the report and left out.
 
-use super::report::{across_seeds, Curve, Inventory, ReportError};
-use crate::agents::bias::{BIAS_FILE, BIAS_HEADER};
+use super::analysis::{across_seeds, Curve};
+use super::scan::Inventory;
+use super::table::write_csv;
+use super::ReportError;
 use crate::plot::{self, Chart, Series};
+use crate::run_folder::{self, BiasRow, LogRow, RunFolderError};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// Every number of Figure 2: per (task, algorithm, step), the across-seed means and
+/// standard deviations of the true and predicted Q-values.
 pub const BIAS_SUMMARY_CSV: &str = "bias-summary.csv";
 
 /// The figure's file stem for one task and algorithm label.
@@ -25,24 +30,15 @@ pub fn bias_stem(task: &str, label: &str) -> String {
 
 /// One run's measurements: per step `(step, mean true Q, mean predicted Q, states)`, in
 /// step order.
-pub fn read_run_bias(path: &Path) -> Result<Vec<(u64, f64, f64, usize)>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| e.to_string())?;
-    let mut lines = text.lines();
-    if lines.next() != Some(BIAS_HEADER) {
-        return Err(format!("header is not `{BIAS_HEADER}`"));
-    }
+pub fn read_run_bias(dir: &Path) -> Result<Vec<(u64, f64, f64, usize)>, String> {
+    let rows: Vec<BiasRow> = run_folder::read_log(dir).map_err(|e| match e {
+        RunFolderError::Malformed { message, .. } => message,
+        other => other.to_string(),
+    })?;
     let mut at: BTreeMap<u64, (f64, f64, usize)> = BTreeMap::new();
-    for (i, line) in lines.enumerate() {
-        let v: Vec<&str> = line.split(',').collect();
-        let bad = || format!("row {} is malformed: `{line}`", i + 2);
-        if v.len() != 7 {
-            return Err(bad());
-        }
-        let step: u64 = v[0].parse().map_err(|_| bad())?;
-        let t: f64 = v[3].parse().map_err(|_| bad())?;
-        let p: f64 = v[5].parse().map_err(|_| bad())?;
-        let e = at.entry(step).or_insert((0.0, 0.0, 0));
-        *e = (e.0 + t, e.1 + p, e.2 + 1);
+    for r in rows {
+        let e = at.entry(r.step).or_insert((0.0, 0.0, 0));
+        *e = (e.0 + r.true_q, e.1 + r.predicted_q, e.2 + 1);
     }
     Ok(at
         .into_iter()
@@ -53,7 +49,10 @@ pub fn read_run_bias(path: &Path) -> Result<Vec<(u64, f64, f64, usize)>, String>
 /// Across-seed curves of one (task, algorithm).
 #[derive(Debug, Clone, PartialEq)]
 pub struct BiasCurves {
+    /// The true Q-value: the mean discounted return of rollouts of the current policy
+    /// from the measured states and actions.
     pub true_q: Curve,
+    /// The predicted Q-value: the target rule over the target critics there.
     pub predicted_q: Curve,
 }
 
@@ -73,11 +72,11 @@ pub fn bias_curves(inv: &Inventory) -> Result<BiasFigures, ReportError> {
     let mut per: BTreeMap<(String, String), (SeedCurves, SeedCurves)> = BTreeMap::new();
     let mut out = BiasFigures::default();
     for run in &inv.runs {
-        let path = run.dir.join(BIAS_FILE);
+        let path = run.dir.join(BiasRow::FILE);
         if !path.exists() {
             continue;
         }
-        match read_run_bias(&path) {
+        match read_run_bias(&run.dir) {
             Ok(rows) if rows.is_empty() => {}
             Ok(rows) => {
                 let e = per
@@ -118,10 +117,6 @@ pub fn write(inv: &Inventory, out: &Path) -> Result<(Vec<PathBuf>, String), Repo
     if figs.curves.is_empty() && figs.unreadable.is_empty() {
         return Ok((written, md));
     }
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| ReportError::Io { path, source }
-    };
     let _ = writeln!(md, "\n## Q-value bias (as Figure 2 of the paper)\n");
     let _ = writeln!(
         md,
@@ -142,23 +137,21 @@ pub fn write(inv: &Inventory, out: &Path) -> Result<(Vec<PathBuf>, String), Repo
     };
     keys.sort_by(|a, b| (&a.0, rank(&a.1), &a.1).cmp(&(&b.0, rank(&b.1), &b.1)));
     let path = out.join(BIAS_SUMMARY_CSV);
-    let mut csv = String::from(
-        "task,algorithm,step,seeds,true_q_mean,true_q_std,predicted_q_mean,predicted_q_std\n",
-    );
+    let mut rows: Vec<Vec<String>> = Vec::new();
     for key in keys {
         let (task, label) = key;
         let c = &figs.curves[key];
         for i in 0..c.true_q.step.len() {
-            let _ = writeln!(
-                csv,
-                "{task},{label},{},{},{},{},{},{}",
-                c.true_q.step[i],
-                c.true_q.seeds[i],
-                c.true_q.mean[i],
-                c.true_q.std[i],
-                c.predicted_q.mean[i],
-                c.predicted_q.std[i]
-            );
+            rows.push(vec![
+                task.clone(),
+                label.clone(),
+                c.true_q.step[i].to_string(),
+                c.true_q.seeds[i].to_string(),
+                c.true_q.mean[i].to_string(),
+                c.true_q.std[i].to_string(),
+                c.predicted_q.mean[i].to_string(),
+                c.predicted_q.std[i].to_string(),
+            ]);
         }
         let x: Vec<f64> = c.true_q.step.iter().map(|&s| s as f64).collect();
         let n = c.true_q.seeds.iter().max().copied().unwrap_or(0);
@@ -188,7 +181,20 @@ pub fn write(inv: &Inventory, out: &Path) -> Result<(Vec<PathBuf>, String), Repo
         }
         let _ = writeln!(md, "![{label} on {task}]({stem}.png) ([SVG]({stem}.svg))\n");
     }
-    std::fs::write(&path, csv).map_err(io(&path))?;
+    write_csv(
+        &path,
+        &[
+            "task",
+            "algorithm",
+            "step",
+            "seeds",
+            "true_q_mean",
+            "true_q_std",
+            "predicted_q_mean",
+            "predicted_q_std",
+        ],
+        rows,
+    )?;
     written.push(path);
     for u in &figs.unreadable {
         let _ = writeln!(md, "- unreadable, left out: {u}");

@@ -24,8 +24,8 @@
 //! order of every sum, so bit-identical to dfdx; its tests rest on that) or
 //! [`Kernels::Dfdx`] (dfdx's four ops themselves: the reference step).
 
-use super::nets::Mat;
-use super::simd::elementwise_avx512;
+use crate::agents::kernels::simd::elementwise_avx512;
+use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
 use std::cell::{Cell, RefCell};
 
@@ -70,6 +70,7 @@ pub struct View<'a> {
 }
 
 impl<'a> View<'a> {
+    /// The row-major `data` with `cols` columns.
     pub fn rows(data: &'a [f32], cols: usize) -> View<'a> {
         View {
             data,
@@ -355,7 +356,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agents::nets::{device, mat, Traced};
+    use crate::agents::tensor::{device, mat, Traced};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

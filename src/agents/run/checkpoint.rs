@@ -13,8 +13,9 @@
 //! removed only after that. A run killed at any moment leaves the previous checkpoint
 //! whole.
 
-use super::engine::Engine;
-use super::replay::ReplayBuffer;
+use crate::agents::engine::Engine;
+use crate::agents::replay::ReplayBuffer;
+use crate::run_folder::{self, RunFolderError};
 use dfdx::shapes::HasShape;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
@@ -24,13 +25,23 @@ use std::path::{Path, PathBuf};
 /// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
+    /// No checkpoint there: the folder or its `meta.json` is missing.
     #[error("no checkpoint in {0} (missing {1})")]
     Missing(PathBuf, &'static str),
+    /// A checkpoint file is there but does not read back.
     #[error("checkpoint {path} is corrupt: {reason}")]
-    Corrupt { path: PathBuf, reason: String },
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The operating system refused a write.
     #[error("writing checkpoint {path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
 }
@@ -49,16 +60,15 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    use std::io::Write;
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
-        f.write_all(bytes).map_err(io(&tmp))?;
-        f.sync_all().map_err(io(&tmp))?;
-    }
-    std::fs::rename(&tmp, path).map_err(io(path))
+/// [`run_folder::write_atomic`], its failure reported as the checkpoint's.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    run_folder::write_atomic(path, bytes).map_err(|e| match e {
+        RunFolderError::Io { path, source } => CheckpointError::Io { path, source },
+        other => CheckpointError::Corrupt {
+            path: path.to_path_buf(),
+            reason: other.to_string(),
+        },
+    })
 }
 
 /// The engine's scalars: everything but tensors.
@@ -68,7 +78,7 @@ struct EngineMeta {
     log_alpha: f32,
     rng: rand_chacha::ChaCha8Rng,
     /// Adam hyper-parameters and step counts, by name (moments are tensors).
-    optimisers: BTreeMap<String, super::adam::Adam>,
+    optimisers: BTreeMap<String, crate::agents::nets::adam::Adam>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -231,7 +241,7 @@ pub fn save(
         replay_len: replay.len,
         run,
     };
-    let meta_path = dir.join("meta.json");
+    let meta_path = dir.join(run_folder::CHECKPOINT_META);
     let json = serde_json::to_vec_pretty(&meta).map_err(|e| corrupt(&meta_path, e.to_string()))?;
     write_atomic(&meta_path, &json)?;
     // Only now is the older tensor file unreferenced.
@@ -246,15 +256,13 @@ pub fn save(
     Ok(())
 }
 
-/// The step of the checkpoint in `dir`, without loading it.
-pub fn saved_step(dir: &Path) -> Result<usize, CheckpointError> {
-    Ok(read_meta(dir)?.step)
-}
-
 fn read_meta(dir: &Path) -> Result<Meta, CheckpointError> {
-    let meta_path = dir.join("meta.json");
+    let meta_path = dir.join(run_folder::CHECKPOINT_META);
     if !meta_path.exists() {
-        return Err(CheckpointError::Missing(dir.to_path_buf(), "meta.json"));
+        return Err(CheckpointError::Missing(
+            dir.to_path_buf(),
+            run_folder::CHECKPOINT_META,
+        ));
     }
     let text = std::fs::read(&meta_path).map_err(io(&meta_path))?;
     let meta: Meta =

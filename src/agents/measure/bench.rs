@@ -2,19 +2,22 @@
 //!
 //! [`run`] builds the engine of a preset on a task's shapes, fills a replay buffer with
 //! random transitions (so that updates run from the first step), then repeats the
-//! training loop's step exactly as [`super::train::Trainer`] does past its random phase:
+//! training loop's step exactly as [`crate::agents::run::trainer::Trainer`] does past its random phase:
 //! act, step the environment, store the transition, sample a batch, and one
 //! [`Engine::update_timed`]. It reports the wall time of each part, the floating-point
 //! work of the step ([`StepFlops`]) and the rate that gives, next to the rate of a large
 //! single-precision matrix product measured in the same process with the same kernels
-//! as the layers' products (`gemm` 0.19, [`super::linear`]), so the ratio stays
+//! as the layers' products (`gemm` 0.19, [`crate::agents::kernels::linear`]), so the ratio stays
 //! meaningful on a busy machine.
 
-use super::engine::{Engine, EngineError, PhaseTimes};
-use super::linear::{gemm, Kernels, View};
-use super::replay::{Batch, ReplayBuffer};
-use super::spec::{ActorQ, Algo, PolicyKind, Spec, SpecError};
-use crate::envs::{Env, EnvError};
+use crate::agents::engine::{EngineError, PhaseTimes};
+use crate::agents::kernels::linear::{gemm, Kernels, View};
+use crate::agents::replay::ReplayBuffer;
+use crate::agents::run::collect::CollectTimes;
+use crate::agents::run::trainer::{StepTimes, TrainError, Trainer};
+use crate::agents::spec::{ActorQ, Algo, PolicyKind, Spec, SpecError};
+use crate::envs::EnvError;
+use crate::run_folder::RunConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -23,20 +26,32 @@ use std::time::{Duration, Instant};
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
+    /// The task was refused or failed.
     #[error(transparent)]
     Env(#[from] EnvError),
+    /// The preset with its overrides was refused.
     #[error(transparent)]
     Spec(#[from] SpecError),
+    /// The engine refused an update.
     #[error(transparent)]
     Engine(#[from] EngineError),
+    /// The trainer could not be built or failed a step.
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    /// A count that must be at least 1 is 0.
     #[error("{what} must be at least 1, got 0")]
-    Zero { what: &'static str },
+    Zero {
+        /// The field.
+        what: &'static str,
+    },
 }
 
 /// What to measure.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BenchConfig {
+    /// The task, by Gymnasium id.
     pub env: String,
+    /// The preset and its overrides.
     pub spec: Spec,
     /// Timed steps.
     pub steps: usize,
@@ -44,6 +59,7 @@ pub struct BenchConfig {
     pub warmup: usize,
     /// Random transitions in the replay buffer before the first step.
     pub fill: usize,
+    /// The seed of the engine, the environment and the random replay.
     pub seed: u64,
     /// Side of the square matrices of the ceiling measurement.
     pub matmul_size: usize,
@@ -51,6 +67,17 @@ pub struct BenchConfig {
     pub matmul_reps: usize,
     /// The thread count in force (reported only; the caller sets it up).
     pub threads: usize,
+}
+
+impl BenchError {
+    /// The setting the error is about, by field name, where its message starts with one.
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            BenchError::Zero { what } => Some(what),
+            BenchError::Spec(s) => s.field(),
+            _ => None,
+        }
+    }
 }
 
 impl BenchConfig {
@@ -70,14 +97,15 @@ impl BenchConfig {
         }
     }
 
+    /// Checks the spec and that every count is at least 1.
     pub fn check(&self) -> Result<(), BenchError> {
         self.spec.check()?;
         for (what, v) in [
-            ("--steps", self.steps),
-            ("--fill", self.fill),
-            ("--matmul-size", self.matmul_size),
-            ("--matmul-reps", self.matmul_reps),
-            ("--threads", self.threads),
+            ("steps", self.steps),
+            ("fill", self.fill),
+            ("matmul_size", self.matmul_size),
+            ("matmul_reps", self.matmul_reps),
+            ("threads", self.threads),
         ] {
             if v == 0 {
                 return Err(BenchError::Zero { what });
@@ -112,11 +140,15 @@ impl BenchConfig {
 /// compute: this counts the work the algorithm needs, not the work done.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct StepFlops {
+    /// The target: the target actor and `W` target-critic forwards.
     pub target: f64,
+    /// Every critic's forward and backward.
     pub critic: f64,
     /// Per actor update (which happens every D-th update).
     pub actor: f64,
+    /// The behaviour action: one actor forward on one row.
     pub act: f64,
+    /// D.
     pub policy_delay: usize,
     /// `target + critic + actor / D + act`.
     pub per_step: f64,
@@ -129,6 +161,7 @@ fn weights(sizes: &[usize]) -> (f64, f64) {
 }
 
 impl StepFlops {
+    /// The count for `spec` on a task of these sizes (the formulas above).
     pub fn new(spec: &Spec, obs_dim: usize, act_dim: usize) -> StepFlops {
         let n = spec.batch_size as f64;
         let mut critic_sizes = vec![obs_dim + act_dim];
@@ -177,14 +210,19 @@ pub struct PartsMs {
     pub act: f64,
     /// The environment step, the replay insertion and any reset.
     pub env_step: f64,
+    /// Sampling the batch.
     pub sampling: f64,
     /// The whole update, its parts below.
     pub update: f64,
+    /// Next actions, target values and TD targets.
     pub target: f64,
+    /// Every critic's forward, backward and Adam step.
     pub critic: f64,
     /// Averaged over all updates (the actor runs every D-th).
     pub actor: f64,
+    /// The temperature's step.
     pub alpha: f64,
+    /// Polyak averaging of the target networks.
     pub polyak: f64,
     /// The update's remainder: checks and bookkeeping.
     pub update_other: f64,
@@ -193,28 +231,45 @@ pub struct PartsMs {
 /// What [`run`] measured.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BenchReport {
+    /// The task.
     pub env: String,
+    /// The algorithm.
     pub algo: Algo,
+    /// The observation's size.
     pub obs_dim: usize,
+    /// The action's size.
     pub act_dim: usize,
+    /// Hidden units per layer.
     pub hidden: Vec<usize>,
+    /// Transitions per update.
     pub batch_size: usize,
+    /// M.
     pub critics: usize,
+    /// D.
     pub policy_delay: usize,
+    /// Threads of the products.
     pub threads: usize,
+    /// Timed steps.
     pub steps: usize,
+    /// Untimed steps before them.
     pub warmup: usize,
+    /// Timed steps over their wall time.
     pub env_steps_per_s: f64,
+    /// Wall time per timed step.
     pub ms_per_step: f64,
+    /// Wall time per step, by part.
     pub ms: PartsMs,
+    /// The matrix-product work per step.
     pub flops: StepFlops,
     /// `flops.per_step` times steps over the wall time of the steps.
     pub achieved_gflops: f64,
+    /// Side of the ceiling's square matrices.
     pub matmul_size: usize,
     /// Median over all timed products.
     pub matmul_gflops: f64,
-    /// Medians of the products timed before and after the steps.
+    /// Median of the products timed before the steps.
     pub matmul_gflops_before: f64,
+    /// Median of the products timed after the steps.
     pub matmul_gflops_after: f64,
     /// `achieved_gflops / matmul_gflops`.
     pub ceiling_ratio: f64,
@@ -288,79 +343,64 @@ fn ms(d: Duration, per: usize) -> f64 {
     d.as_secs_f64() * 1e3 / per as f64
 }
 
-/// Runs the benchmark of `cfg`.
+/// `later - earlier`, part by part.
+fn since(later: &StepTimes, earlier: &StepTimes) -> StepTimes {
+    let p = |l: &PhaseTimes, e: &PhaseTimes| PhaseTimes {
+        target: l.target - e.target,
+        critic: l.critic - e.critic,
+        actor: l.actor - e.actor,
+        alpha: l.alpha - e.alpha,
+        polyak: l.polyak - e.polyak,
+    };
+    StepTimes {
+        total: later.total - earlier.total,
+        collect: CollectTimes {
+            act: later.collect.act - earlier.collect.act,
+            env_step: later.collect.env_step - earlier.collect.env_step,
+        },
+        sampling: later.sampling - earlier.sampling,
+        update: later.update - earlier.update,
+        phases: p(&later.phases, &earlier.phases),
+    }
+}
+
+/// Runs the benchmark of `cfg`: the trainer's own [`Trainer::train_step`], past its
+/// random phase, on a replay buffer prefilled with [`random_replay`].
 pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
     cfg.check()?;
-    let mut env: Box<dyn Env> = crate::envs::make(&cfg.env)?;
-    let es = env.spec().clone();
+    let mut spec = cfg.spec.clone();
+    // Past the random phase, updating from the first step.
+    spec.random_steps = 0;
+    spec.learning_starts = 0;
+    let mut run = RunConfig::new(&cfg.env, spec.clone(), cfg.seed, cfg.warmup + cfg.steps);
+    run.threads = cfg.threads;
+    let mut trainer = Trainer::in_memory(run)?;
+    let es = crate::envs::make(&cfg.env)?.spec().clone();
     let (od, ad) = (es.obs_dim, es.act_dim);
-    let spec = cfg.spec.clone();
-    let mut engine = Engine::new(spec.clone(), od, &es.act_low, &es.act_high, cfg.seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xbe7c);
-    let mut replay = random_replay(
+    trainer.set_replay(random_replay(
         cfg.fill.max(spec.batch_size),
         od,
         &es.act_low,
         &es.act_high,
         &mut rng,
-    );
+    ));
 
     let half = cfg.matmul_reps.div_ceil(2);
     let mut before = matmul_rates(cfg.matmul_size, half);
 
-    let mut obs = vec![0.0; od];
-    let mut next = vec![0.0; od];
-    let mut episode = 0u64;
-    env.reset(Some(cfg.seed), &mut obs);
-    let mut batch = Batch::default();
-    let mut phases = PhaseTimes::default();
-    let (mut t_act, mut t_env, mut t_sample, mut t_update, mut t_total) = (
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-        Duration::ZERO,
-    );
-    let mut allocations_at_warmup = 0;
-    for i in 0..cfg.warmup + cfg.steps {
-        let timed = i >= cfg.warmup;
-        if i == cfg.warmup {
-            phases = PhaseTimes::default();
-            allocations_at_warmup = crate::alloc_count::allocations();
-        }
-        let start = Instant::now();
-        let action = engine.act(&obs, &mut rng);
-        let after_act = Instant::now();
-        let s = env.step(&action, &mut next)?;
-        replay.push(
-            &obs,
-            &action,
-            s.reward,
-            &next,
-            s.terminated,
-            s.truncated,
-            None,
-        );
-        if s.terminated || s.truncated {
-            episode += 1;
-            env.reset(Some(cfg.seed.wrapping_add(episode)), &mut next);
-        }
-        std::mem::swap(&mut obs, &mut next);
-        let after_env = Instant::now();
-        replay.sample_into(spec.batch_size, &mut rng, &mut batch);
-        let after_sample = Instant::now();
-        engine.update_timed(&batch, &mut phases)?;
-        let end = Instant::now();
-        if timed {
-            t_act += after_act - start;
-            t_env += after_env - after_act;
-            t_sample += after_sample - after_env;
-            t_update += end - after_sample;
-            t_total += end - start;
-        }
+    for _ in 0..cfg.warmup {
+        trainer.train_step()?;
     }
-
+    let at_warmup = trainer.times();
+    let allocations_at_warmup = crate::alloc_count::allocations();
+    for _ in 0..cfg.steps {
+        trainer.train_step()?;
+    }
     let allocations = crate::alloc_count::allocations() - allocations_at_warmup;
+    let t = since(&trainer.times(), &at_warmup);
+    let t_total = t.total;
+
     let mut after = matmul_rates(cfg.matmul_size, cfg.matmul_reps - half);
     let matmul_gflops_before = median(&mut before);
     let matmul_gflops_after = if after.is_empty() {
@@ -373,6 +413,7 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
 
     let n = cfg.steps;
     let flops = StepFlops::new(&spec, od, ad);
+    let phases = t.phases;
     let parts_sum = phases.target + phases.critic + phases.actor + phases.alpha + phases.polyak;
     let secs = t_total.as_secs_f64();
     let achieved_gflops = flops.per_step * n as f64 / secs / 1e9;
@@ -391,16 +432,16 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         env_steps_per_s: n as f64 / secs,
         ms_per_step: ms(t_total, n),
         ms: PartsMs {
-            act: ms(t_act, n),
-            env_step: ms(t_env, n),
-            sampling: ms(t_sample, n),
-            update: ms(t_update, n),
+            act: ms(t.collect.act, n),
+            env_step: ms(t.collect.env_step, n),
+            sampling: ms(t.sampling, n),
+            update: ms(t.update, n),
             target: ms(phases.target, n),
             critic: ms(phases.critic, n),
             actor: ms(phases.actor, n),
             alpha: ms(phases.alpha, n),
             polyak: ms(phases.polyak, n),
-            update_other: ms(t_update.saturating_sub(parts_sum), n),
+            update_other: ms(t.update.saturating_sub(parts_sum), n),
         },
         flops,
         achieved_gflops,

@@ -15,7 +15,8 @@
 //! |u|. The deterministic actor outputs `a = bias + scale * tanh(mu(s))`; the Gaussian's
 //! deterministic (evaluation) action is the same expression of its mean.
 
-use super::nets::{mat, Mat, Mlp};
+use crate::agents::nets::Mlp;
+use crate::agents::tensor::{mat, Mat};
 use dfdx::prelude::*;
 use rand_chacha::ChaCha8Rng;
 
@@ -26,9 +27,11 @@ pub type Scalar<T = NoneTape> = Tensor<(), f32, Cpu, T>;
 
 /// How parameters enter a forward pass: frozen (no tape) or traced.
 pub trait Mode {
+    /// The tape outputs carry: `NoneTape` when frozen, an owned tape when traced.
     type T: Tape<f32, Cpu> + Merge<Self::T> + Merge<NoneTape>;
     /// `mlp` on the network input `x`, whose own gradient nobody reads.
     fn run_leaf(mlp: &Mlp, x: Mat) -> Mat<Self::T>;
+    /// `mlp` on `x`, which may carry a tape from earlier ops.
     fn run(mlp: &Mlp, x: Mat<Self::T>) -> Mat<Self::T>;
 }
 
@@ -60,13 +63,18 @@ impl Mode for Train {
 /// The affine map from `[-1, 1]` to the action box: `a = bias + scale * y`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bounds {
+    /// Lower bounds of the action box.
     pub low: Vec<f32>,
+    /// Upper bounds of the action box.
     pub high: Vec<f32>,
+    /// The half-range `(high - low) / 2`.
     pub scale: Vec<f32>,
+    /// The centre `(high + low) / 2`.
     pub bias: Vec<f32>,
 }
 
 impl Bounds {
+    /// The map onto the box `[low, high]`.
     pub fn new(low: &[f64], high: &[f64]) -> Bounds {
         let scale = low
             .iter()
@@ -86,6 +94,7 @@ impl Bounds {
         }
     }
 
+    /// The action's size.
     pub fn dim(&self) -> usize {
         self.scale.len()
     }
@@ -143,11 +152,15 @@ pub struct Actor {
     pub mean: Mlp,
     /// Raw log-std head (Gaussian only).
     pub log_std: Option<Mlp>,
+    /// Lower clamp of the log-std.
     pub log_std_min: f32,
+    /// Upper clamp of the log-std.
     pub log_std_max: f32,
 }
 
 impl Actor {
+    /// An actor for `obs_dim -> act_dim` with the trunk `hidden`, a Gaussian one
+    /// (mean and log-std heads) or a deterministic one (mean head only).
     pub fn new(
         dev: &Cpu,
         obs_dim: usize,
@@ -183,10 +196,7 @@ impl Actor {
         }
     }
 
-    pub fn is_gaussian(&self) -> bool {
-        self.log_std.is_some()
-    }
-
+    /// The parameters: trunk, mean head, log-std head.
     pub fn params(&self) -> Vec<&Mat> {
         let mut p = self.trunk.params();
         p.extend(self.mean.params());
@@ -196,6 +206,7 @@ impl Actor {
         p
     }
 
+    /// The parameters, mutable, in the order of [`Actor::params`].
     pub fn params_mut(&mut self) -> Vec<&mut Mat> {
         let mut p = self.trunk.params_mut();
         p.extend(self.mean.params_mut());
@@ -205,6 +216,8 @@ impl Actor {
         p
     }
 
+    /// The parameters' names, `prefix.trunk.0.w` and so on, in the order of
+    /// [`Actor::params`].
     pub fn param_names(&self, prefix: &str) -> Vec<String> {
         let mut n = self.trunk.param_names(&format!("{prefix}.trunk"));
         n.extend(self.mean.param_names(&format!("{prefix}.mean")));

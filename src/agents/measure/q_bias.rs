@@ -33,105 +33,27 @@
 //! ([`bias_seed`]), and read the engine without changing it. A run with the measurement
 //! trains exactly as one without, and a resumed run writes the same `bias.csv`.
 //!
-//! `bias.csv` has one row per measured state: [`BIAS_HEADER`] =
+//! `bias.csv` has one row per measured state ([`BiasRow`]):
 //! `step,state,slot,true_q,true_q_std,predicted_q,mean_length` (`state` counts 0..K-1 at
 //! each step, `slot` is the replay index, `true_q_std` the population standard deviation
 //! of the E returns, `mean_length` the mean rollout length in steps).
 
-use super::engine::Engine;
-use super::nets::mat;
-use super::policy::Frozen;
-use super::replay::ReplayBuffer;
-use super::spec::PolicyKind;
+use crate::agents::engine::Engine;
+use crate::agents::nets::policy::Frozen;
+use crate::agents::replay::ReplayBuffer;
+use crate::agents::run::collect::splitmix;
+use crate::agents::spec::PolicyKind;
+use crate::agents::tensor::mat;
 use crate::envs::{Env, EnvError, PhysState};
+use crate::run_folder::{BiasConfig, BiasRow};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
-
-pub const BIAS_FILE: &str = "bias.csv";
-pub const BIAS_HEADER: &str = "step,state,slot,true_q,true_q_std,predicted_q,mean_length";
-
-/// Paper's values (Sec. 7): 100 states, 50 episodes each.
-pub const DEFAULT_STATES: usize = 100;
-pub const DEFAULT_EPISODES: usize = 50;
-pub const DEFAULT_HORIZON: usize = 1000;
-
-/// `--bias-every`, `--bias-states`, `--bias-episodes`, `--bias-horizon`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct BiasConfig {
-    /// Measure every this many environment steps.
-    pub every: usize,
-    /// K: states drawn from the replay buffer (uniformly, with replacement) per measurement.
-    pub states: usize,
-    /// E: rollouts per state.
-    pub episodes: usize,
-    /// Most steps per rollout, the stored action's step included.
-    pub horizon: usize,
-}
-
-impl BiasConfig {
-    pub fn new(every: usize) -> BiasConfig {
-        BiasConfig {
-            every,
-            states: DEFAULT_STATES,
-            episodes: DEFAULT_EPISODES,
-            horizon: DEFAULT_HORIZON,
-        }
-    }
-
-    /// The flags that are 0, by name, first one.
-    pub fn zero_flag(&self) -> Option<&'static str> {
-        [
-            ("--bias-every", self.every),
-            ("--bias-states", self.states),
-            ("--bias-episodes", self.episodes),
-            ("--bias-horizon", self.horizon),
-        ]
-        .into_iter()
-        .find(|(_, v)| *v == 0)
-        .map(|(what, _)| what)
-    }
-}
 
 /// The generator of the measurement at `step`: independent of every training stream and
 /// of earlier measurements, so resuming anywhere reproduces it.
 pub fn bias_seed(seed: u64, step: usize) -> u64 {
     splitmix(seed ^ splitmix((step as u64).wrapping_add(0x6269_6173_0000)))
-}
-
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// One measured state, a row of `bias.csv`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BiasRow {
-    pub step: usize,
-    pub state: usize,
-    pub slot: usize,
-    pub true_q: f64,
-    pub true_q_std: f64,
-    pub predicted_q: f64,
-    pub mean_length: f64,
-}
-
-impl BiasRow {
-    pub fn csv(&self) -> String {
-        format!(
-            "{},{},{},{},{},{},{}",
-            self.step,
-            self.state,
-            self.slot,
-            self.true_q,
-            self.true_q_std,
-            self.predicted_q,
-            self.mean_length
-        )
-    }
 }
 
 /// The Monte-Carlo estimate of `Q(s, a)` from one state.
@@ -249,7 +171,7 @@ pub fn true_q(
 }
 
 fn dev() -> dfdx::tensor::Cpu {
-    super::nets::device()
+    crate::agents::tensor::device()
 }
 
 impl Engine {
@@ -287,7 +209,7 @@ pub fn measure(
     step: usize,
 ) -> Result<Vec<BiasRow>, EnvError> {
     assert!(
-        replay.phys_dims.is_some(),
+        replay.stores_states(),
         "the bias measurement needs physics states in the replay buffer"
     );
     if replay.is_empty() {
@@ -323,7 +245,7 @@ pub fn measure(
             .collect();
         let t = true_q(engine, &mut envs, &state, &a, cfg.horizon, &mut rng)?;
         rows.push(BiasRow {
-            step,
+            step: step as u64,
             state: k,
             slot,
             true_q: t.mean,

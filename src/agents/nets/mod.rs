@@ -7,37 +7,14 @@
 //! Initialisation is PyTorch's default for `nn.Linear`: `U(-1/sqrt(in), 1/sqrt(in))` for
 //! weights and biases, drawn from our own seeded generator.
 
-use super::linear::linear;
+pub mod adam;
+pub mod policy;
+
+use crate::agents::kernels::linear::linear;
+use crate::agents::tensor::{fresh, mat, Mat, Traced};
 use dfdx::prelude::*;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-
-/// A run-time shaped matrix without a tape.
-pub type Mat<T = NoneTape> = Tensor<(usize, usize), f32, Cpu, T>;
-/// A traced matrix.
-pub type Traced = Mat<OwnedTape<f32, Cpu>>;
-
-/// The device all networks live on (one per process is enough: `Cpu` is cheap to clone).
-/// dfdx's allocation cache stays off: it keeps every freed buffer for reuse by an
-/// allocation of the same length, including buffers of tensors made from our own
-/// vectors (batches, layer outputs) that no later allocation asks for; with it on, the
-/// fused layers' outputs grew the process by 8 MB a step (`tests/steady_state_memory.rs`
-/// fails then), and before them it grew by about 65 KB a step.
-pub fn device() -> Cpu {
-    Cpu::default()
-}
-
-/// A matrix from row-major data.
-pub fn mat(dev: &Cpu, data: Vec<f32>, rows: usize, cols: usize) -> Mat {
-    debug_assert_eq!(data.len(), rows * cols);
-    dev.tensor_from_vec(data, (rows, cols))
-}
-
-/// A copy of `m` with a fresh id.
-pub fn fresh(m: &Mat) -> Mat {
-    let (r, c) = *m.shape();
-    mat(m.device(), m.as_vec(), r, c)
-}
 
 /// Layers `sizes[0] -> sizes[1] -> ... -> sizes[L]`, ReLU between layers and, when
 /// `relu_last`, after the last.
@@ -45,10 +22,12 @@ pub fn fresh(m: &Mat) -> Mat {
 pub struct Mlp {
     /// `(W, b)` per layer, `W: in x out`, `b: 1 x out`.
     pub layers: Vec<(Mat, Mat)>,
+    /// A ReLU after the last layer too (an actor's trunk), not only between layers.
     pub relu_last: bool,
 }
 
 impl Mlp {
+    /// Layers of `sizes`, initialised as PyTorch's `nn.Linear` from `rng`.
     pub fn new(dev: &Cpu, sizes: &[usize], relu_last: bool, rng: &mut ChaCha8Rng) -> Mlp {
         assert!(sizes.len() >= 2, "an MLP needs an input and an output size");
         let layers = sizes
@@ -65,14 +44,6 @@ impl Mlp {
             })
             .collect();
         Mlp { layers, relu_last }
-    }
-
-    pub fn in_dim(&self) -> usize {
-        self.layers[0].0.shape().0
-    }
-
-    pub fn out_dim(&self) -> usize {
-        self.layers.last().expect("non-empty").0.shape().1
     }
 
     fn relu_after(&self, i: usize) -> bool {
@@ -133,6 +104,7 @@ impl Mlp {
         self.layers.iter().flat_map(|(w, b)| [w, b]).collect()
     }
 
+    /// The parameters, mutable, in the order of [`Mlp::params`].
     pub fn params_mut(&mut self) -> Vec<&mut Mat> {
         self.layers.iter_mut().flat_map(|(w, b)| [w, b]).collect()
     }

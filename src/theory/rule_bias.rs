@@ -5,6 +5,29 @@ use super::order_stats::{min_mean, mst_mean, uniform_order_stat_mean, ErrorLaw};
 use super::{ErrorModel, ParamError};
 
 /// Theorem 2 (Sec. 6.2, proof in A.2): `E[Z_mst^M] = (2 - M) / (M + 1) * eps * gamma`, M >= 2.
+///
+/// ```
+/// use opac::theory::rule_bias::{min_bias, thm2_mst};
+/// use opac::theory::{ErrorModel, ParamError};
+///
+/// // eps * gamma = 1, so the values are the bare fractions (2 - M) / (M + 1).
+/// let model = |m| ErrorModel::new(m, 2.0, 0.5).unwrap();
+/// // M = 2: mst of two is their mean, unbiased.
+/// assert_eq!(thm2_mst(&model(2))?, 0.0);
+/// // M = 3 (Clipped Triple Q): -1/4 eps gamma, as Sec. 6.2 states.
+/// assert_eq!(thm2_mst(&model(3))?, -0.25);
+/// // M = 5: -3/6.
+/// assert_eq!(thm2_mst(&model(5))?, -0.5);
+/// // Sec. 6.2's comparison: E[Z_mst^3] = -1/4 beats Clipped Double Q's E[Z_min^2] = -1/3.
+/// assert!((min_bias(&model(2)) + 1.0 / 3.0).abs() < 1e-15);
+/// assert!(thm2_mst(&model(3))? > min_bias(&model(2)));
+/// // mst needs two values.
+/// assert!(matches!(
+///     thm2_mst(&model(1)),
+///     Err(ParamError::TooFewEstimates { needed: 2, got: 1, .. })
+/// ));
+/// # Ok::<(), ParamError>(())
+/// ```
 pub fn thm2_mst(model: &ErrorModel) -> Result<f64, ParamError> {
     let model = model.require(2, "mst")?;
     let m = model.m() as f64;
@@ -12,6 +35,18 @@ pub fn thm2_mst(model: &ErrorModel) -> Result<f64, ParamError> {
 }
 
 /// The min rule (Sec. 6.2, after Wu et al. 2020): `E[Z_min^M] = -(M - 1) / (M + 1) * eps * gamma`.
+///
+/// ```
+/// use opac::theory::rule_bias::min_bias;
+/// use opac::theory::ErrorModel;
+///
+/// // Figure 1a's eps = 0.5, gamma = 0.99 and M = 2: -1/3 eps gamma = -0.165.
+/// let m2 = ErrorModel::new(2, 0.5, 0.99).unwrap();
+/// assert!((min_bias(&m2) - (-0.165)).abs() < 1e-15);
+/// // A single critic is unbiased; more critics underestimate more.
+/// assert_eq!(min_bias(&m2.with_m(1).unwrap()), 0.0);
+/// assert!(min_bias(&m2.with_m(3).unwrap()) < min_bias(&m2));
+/// ```
 pub fn min_bias(model: &ErrorModel) -> f64 {
     let m = model.m() as f64;
     -(m - 1.0) / (m + 1.0) * model.eps() * model.gamma()

@@ -1,0 +1,583 @@
+//! The training loop: collect, train, evaluate, log, checkpoint (Algorithm 1's outer
+//! loop, Sec. 8.1's protocol). Each step is [`Trainer::train_step`]: one
+//! [`Collector::step`] and, once due, one [`Engine::update`]. The files it leaves are
+//! those of the run-folder contract ([`crate::run_folder`]), written through it.
+//!
+//! Every source of randomness is a seeded ChaCha8 generator that the checkpoint holds,
+//! episodes are reset with seeds derived from (seed, episode index), and the
+//! environment's physics state is checkpointed mid-episode, so a run stopped and resumed
+//! writes the same files as one left alone (same machine and thread count).
+
+use crate::agents::engine::{Engine, EngineError, Metrics, PhaseTimes};
+use crate::agents::replay::{Batch, ReplayBuffer};
+use crate::agents::run::checkpoint::{self, CheckpointError};
+use crate::agents::run::collect::{
+    evaluate, splitmix, Behaviour, CollectTimes, Collector, CollectorState, EvalStats,
+};
+use crate::agents::spec::PolicyKind;
+use crate::envs::{Env, EnvError};
+use crate::run_folder::{
+    self, BiasRow, EvalRow, LogRow, RunConfig, RunFolderError, State, Status, TrainRow,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Why a run could not start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The hyper-parameters were refused.
+    #[error(transparent)]
+    Spec(#[from] crate::agents::spec::SpecError),
+    /// The task was refused or failed.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// A run-level count is 0.
+    #[error("{what} must be at least 1, got 0")]
+    Zero {
+        /// The setting, by its `config.json` name.
+        what: &'static str,
+    },
+    /// The folder already holds a run.
+    #[error("{0} already holds a run; resume it or replace it")]
+    RunExists(PathBuf),
+    /// A run-folder file could not be read or written.
+    #[error(transparent)]
+    RunFolder(#[from] RunFolderError),
+    /// The checkpoint could not be written or read.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// A loss or parameter became non-finite.
+    #[error("training diverged at step {step}: {source}; the last good checkpoint is kept")]
+    Diverged {
+        /// The environment step.
+        step: usize,
+        /// The engine's report.
+        source: EngineError,
+    },
+    /// The engine refused an update for another reason.
+    #[error("training failed at step {step}: {source}")]
+    Engine {
+        /// The environment step.
+        step: usize,
+        /// The engine's report.
+        source: EngineError,
+    },
+    /// The curve could not be drawn.
+    #[error("plotting {0}")]
+    Plot(#[from] crate::plot::PlotError),
+    /// The bias measurement was asked for without stored physics states.
+    #[error("the bias measurement rolls out from stored physics states: it needs store_states")]
+    BiasNeedsStates,
+}
+
+impl TrainError {
+    /// The setting the error is about, by its `config.json` name, where its message
+    /// starts with one.
+    pub fn field(&self) -> Option<&'static str> {
+        match self {
+            TrainError::Zero { what } => Some(what),
+            TrainError::Spec(s) => s.field(),
+            _ => None,
+        }
+    }
+}
+
+/// Checks a run's configuration: the spec, every count, the bias measurement's settings
+/// and the task's name.
+pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
+    cfg.spec.check()?;
+    if let Some((what, _)) = cfg.counts().into_iter().find(|(_, v)| *v == 0) {
+        return Err(TrainError::Zero { what });
+    }
+    if let Some(b) = &cfg.bias {
+        if let Some(field) = b.zero_field() {
+            return Err(TrainError::Zero {
+                what: bias_field(field),
+            });
+        }
+        if !cfg.store_states {
+            return Err(TrainError::BiasNeedsStates);
+        }
+    }
+    crate::envs::make(&cfg.env)?;
+    Ok(())
+}
+
+/// The `config.json` path of a [`crate::run_folder::BiasConfig`] field.
+fn bias_field(field: &'static str) -> &'static str {
+    match field {
+        "every" => "bias.every",
+        "states" => "bias.states",
+        "episodes" => "bias.episodes",
+        _ => "bias.horizon",
+    }
+}
+
+/// Sums over the updates of one `log_every` window.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Window {
+    updates: u64,
+    critic_loss: f64,
+    actor_updates: u64,
+    actor_loss: f64,
+    entropy_updates: u64,
+    entropy: f64,
+    alpha: f64,
+    mean_q: f64,
+}
+
+impl Window {
+    fn add(&mut self, m: &Metrics) {
+        self.updates += 1;
+        self.critic_loss += m.critic_loss as f64;
+        self.mean_q += m.mean_q as f64;
+        self.alpha = m.alpha as f64;
+        if let Some(a) = m.actor_loss {
+            self.actor_updates += 1;
+            self.actor_loss += a as f64;
+        }
+        if let Some(e) = m.entropy {
+            self.entropy_updates += 1;
+            self.entropy += e as f64;
+        }
+    }
+
+    fn row(&self, step: usize, soft: bool) -> TrainRow {
+        let mean = |s: f64, n: u64| if n == 0 { f64::NAN } else { s / n as f64 };
+        TrainRow {
+            step: step as u64,
+            critic_loss: mean(self.critic_loss, self.updates),
+            actor_loss: mean(self.actor_loss, self.actor_updates),
+            alpha: if soft { self.alpha } else { f64::NAN },
+            mean_q: mean(self.mean_q, self.updates),
+            entropy: mean(self.entropy, self.entropy_updates),
+        }
+    }
+}
+
+/// The loop's state besides engine and replay, as checkpoints store it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct LoopState {
+    collect_rng: ChaCha8Rng,
+    replay_rng: ChaCha8Rng,
+    #[serde(flatten)]
+    collector: CollectorState,
+    window: Window,
+}
+
+/// What [`Trainer::run`] should do besides training.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+    /// Stop after this step without the final checkpoint, as if killed (for tests of
+    /// resumption).
+    pub stop_after: Option<usize>,
+}
+
+/// Wall time of the training steps, by part, summed over [`Trainer::train_step`]s. The
+/// parts are consecutive intervals of each step, so they add up to `total`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepTimes {
+    /// The steps, whole.
+    pub total: Duration,
+    /// Acting and stepping the environment.
+    pub collect: CollectTimes,
+    /// Sampling the batches.
+    pub sampling: Duration,
+    /// The updates, whole.
+    pub update: Duration,
+    /// The updates, by phase.
+    pub phases: PhaseTimes,
+}
+
+/// One run: engine, replay buffer, environments and bookkeeping.
+pub struct Trainer {
+    cfg: RunConfig,
+    out: PathBuf,
+    engine: Engine,
+    replay: ReplayBuffer,
+    collector: Collector,
+    eval_env: Box<dyn Env>,
+    collect_rng: ChaCha8Rng,
+    replay_rng: ChaCha8Rng,
+    step: usize,
+    window: Window,
+    batch: Batch,
+    last_eval: Option<EvalStats>,
+    times: StepTimes,
+}
+
+impl Trainer {
+    /// The run's engine, replay buffer and environments, in memory: no file is read or
+    /// written. [`Trainer::create`] and [`Trainer::resume`] give it a folder; `opac
+    /// bench` times its [`Trainer::train_step`] as it is.
+    pub fn in_memory(cfg: RunConfig) -> Result<Trainer, TrainError> {
+        Trainer::build(cfg, Path::new(""))
+    }
+
+    fn build(cfg: RunConfig, out: &Path) -> Result<Trainer, TrainError> {
+        check_config(&cfg)?;
+        let env = crate::envs::make(&cfg.env)?;
+        let eval_env = crate::envs::make(&cfg.env)?;
+        let spec = env.spec().clone();
+        let engine = Engine::new(
+            cfg.spec.clone(),
+            spec.obs_dim,
+            &spec.act_low,
+            &spec.act_high,
+            cfg.seed,
+        )
+        .map_err(|e| TrainError::Engine { step: 0, source: e })?;
+        let phys = cfg.store_states.then(|| {
+            let s = env.state();
+            (s.qpos.len(), s.qvel.len())
+        });
+        let capacity = cfg.spec.buffer_size.min(cfg.steps.max(1));
+        let replay = ReplayBuffer::new(capacity, spec.obs_dim, spec.act_dim, phys);
+        Ok(Trainer {
+            out: out.to_path_buf(),
+            engine,
+            replay,
+            collector: Collector::new(env, cfg.seed),
+            eval_env,
+            collect_rng: ChaCha8Rng::seed_from_u64(splitmix(cfg.seed ^ 0x0c01_1ec7)),
+            replay_rng: ChaCha8Rng::seed_from_u64(splitmix(cfg.seed ^ 0x004e_91a7)),
+            step: 0,
+            window: Window::default(),
+            batch: Batch::default(),
+            last_eval: None,
+            times: StepTimes::default(),
+            cfg,
+        })
+    }
+
+    /// Starts a new run in `out`. An existing run there is refused unless `force`, which
+    /// removes the run's files (only those) first.
+    pub fn create(cfg: RunConfig, out: &Path, force: bool) -> Result<Trainer, TrainError> {
+        check_config(&cfg)?;
+        if run_folder::holds_run(out) {
+            if !force {
+                return Err(TrainError::RunExists(out.to_path_buf()));
+            }
+            run_folder::remove_run(out)?;
+        }
+        let t = Trainer::build(cfg, out)?;
+        std::fs::create_dir_all(out).map_err(|source| RunFolderError::Io {
+            path: out.to_path_buf(),
+            source,
+        })?;
+        t.cfg.write(out)?;
+        run_folder::start_log::<EvalRow>(out)?;
+        run_folder::start_log::<TrainRow>(out)?;
+        if t.cfg.bias.is_some() {
+            run_folder::start_log::<BiasRow>(out)?;
+        }
+        t.write_status(State::Running)?;
+        Ok(t)
+    }
+
+    /// Re-opens the run in `out` at its last checkpoint, dropping log rows written after
+    /// it, so that going on reproduces an uninterrupted run.
+    pub fn resume(out: &Path) -> Result<Trainer, TrainError> {
+        let cfg = RunConfig::read(out)?;
+        let mut t = Trainer::build(cfg, out)?;
+        let ck = out.join(run_folder::CHECKPOINT);
+        let (step, run) = checkpoint::load(&ck, &mut t.engine, &mut t.replay)?;
+        let state: LoopState =
+            serde_json::from_value(run).map_err(|e| CheckpointError::Corrupt {
+                path: ck.join(run_folder::CHECKPOINT_META),
+                reason: e.to_string(),
+            })?;
+        t.step = step;
+        t.collect_rng = state.collect_rng;
+        t.replay_rng = state.replay_rng;
+        t.window = state.window;
+        t.collector.restore(state.collector)?;
+        run_folder::truncate_log(out, EvalRow::FILE, step as u64)?;
+        run_folder::truncate_log(out, TrainRow::FILE, step as u64)?;
+        if t.cfg.bias.is_some() {
+            run_folder::truncate_log(out, BiasRow::FILE, step as u64)?;
+        }
+        t.last_eval = run_folder::read_eval(out)?.last().map(|r| EvalStats {
+            mean: r.mean,
+            std: r.std,
+            min: r.min,
+            max: r.max,
+        });
+        Ok(t)
+    }
+
+    /// The run's configuration.
+    pub fn config(&self) -> &RunConfig {
+        &self.cfg
+    }
+
+    /// The engine being trained.
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// The replay buffer.
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.replay
+    }
+
+    /// Replaces the replay buffer (`opac bench` fills one with random transitions so
+    /// that updates run from the first step).
+    pub fn set_replay(&mut self, replay: ReplayBuffer) {
+        self.replay = replay;
+    }
+
+    /// Environment steps done.
+    pub fn step(&self) -> usize {
+        self.step
+    }
+
+    /// The wall time of the steps so far, by part.
+    pub fn times(&self) -> StepTimes {
+        self.times
+    }
+
+    fn write_status(&self, state: State) -> Result<(), TrainError> {
+        Status {
+            state,
+            step: self.step as u64,
+            total_steps: self.cfg.steps as u64,
+        }
+        .write(&self.out)?;
+        Ok(())
+    }
+
+    fn checkpoint(&self) -> Result<(), TrainError> {
+        if !self.engine.params_finite() {
+            return Err(TrainError::Diverged {
+                step: self.step,
+                source: EngineError::Diverged {
+                    what: "parameter",
+                    update: self.engine.updates(),
+                },
+            });
+        }
+        let state = LoopState {
+            collect_rng: self.collect_rng.clone(),
+            replay_rng: self.replay_rng.clone(),
+            collector: self.collector.state(),
+            window: self.window.clone(),
+        };
+        let run = serde_json::to_value(&state).expect("loop state serialises");
+        checkpoint::save(
+            &self.out.join(run_folder::CHECKPOINT),
+            self.step,
+            &self.engine,
+            &self.replay,
+            run,
+        )?;
+        self.write_status(State::Running)
+    }
+
+    /// One training step: one [`Collector::step`] (uniform actions for the first
+    /// `random_steps`, then the engine's exploring policy) and, after `learning_starts`
+    /// and once the buffer holds a batch, one [`Engine::update`] on a uniform batch.
+    pub fn train_step(&mut self) -> Result<(), TrainError> {
+        let start = Instant::now();
+        let step = self.step + 1;
+        let behaviour = if step <= self.cfg.spec.random_steps {
+            Behaviour::Uniform
+        } else {
+            Behaviour::Policy(&self.engine)
+        };
+        let collected = self
+            .collector
+            .step(behaviour, &mut self.collect_rng, &mut self.replay)?;
+        self.step = step;
+        let mut end = Instant::now();
+        self.times.collect.act += collected.acted - start;
+        self.times.collect.env_step += end - collected.acted;
+
+        if step > self.cfg.spec.learning_starts && self.replay.len() >= self.cfg.spec.batch_size {
+            let collected_end = end;
+            self.replay.sample_into(
+                self.cfg.spec.batch_size,
+                &mut self.replay_rng,
+                &mut self.batch,
+            );
+            let sampled = Instant::now();
+            let m = self
+                .engine
+                .update_timed(&self.batch, &mut self.times.phases)
+                .map_err(|e| match e {
+                    EngineError::Diverged { .. } => TrainError::Diverged { step, source: e },
+                    other => TrainError::Engine {
+                        step,
+                        source: other,
+                    },
+                })?;
+            end = Instant::now();
+            self.times.sampling += sampled - collected_end;
+            self.times.update += end - sampled;
+            self.window.add(&m);
+        }
+        self.times.total += end - start;
+        Ok(())
+    }
+
+    /// Trains to `cfg.steps`, evaluating, logging and checkpointing on the way; returns
+    /// the last evaluation.
+    pub fn run(&mut self, opts: &RunOptions) -> Result<Option<EvalStats>, TrainError> {
+        let total = self.cfg.steps;
+        let bar = opts.progress.then(|| {
+            let b = indicatif::ProgressBar::new(total as u64);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:30} {pos}/{len} steps  {rate}  ETA {eta}  {msg}",
+                )
+                .expect("valid template")
+                // indicatif's own {per_sec} prints four decimals (149.6841/s).
+                .with_key(
+                    "rate",
+                    |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                        let _ = write!(w, "{:.1} steps/s", state.per_sec());
+                    },
+                ),
+            );
+            b.set_position(self.step as u64);
+            b.reset_eta();
+            b
+        });
+        let soft = self.cfg.spec.entropy && self.cfg.spec.policy == PolicyKind::Gaussian;
+        while self.step < total {
+            self.train_step()?;
+            let step = self.step;
+            if step % self.cfg.log_every == 0 {
+                if self.window.updates > 0 {
+                    run_folder::append_rows(&self.out, &[self.window.row(step, soft)])?;
+                }
+                self.window = Window::default();
+            }
+            if step % self.cfg.eval_every == 0 || step == total {
+                let e = evaluate(
+                    &self.engine,
+                    self.eval_env.as_mut(),
+                    self.cfg.eval_episodes,
+                    self.cfg.seed,
+                )?;
+                run_folder::append_rows(
+                    &self.out,
+                    &[EvalRow {
+                        step: step as u64,
+                        mean: e.mean,
+                        std: e.std,
+                        min: e.min,
+                        max: e.max,
+                    }],
+                )?;
+                self.last_eval = Some(e);
+                self.plot()?;
+            }
+            self.measure_bias()?;
+            if let Some(b) = &bar {
+                b.set_position(step as u64);
+                if let Some(e) = &self.last_eval {
+                    b.set_message(format!("eval {:.1} ± {:.1}", e.mean, e.std));
+                }
+            }
+            if opts.stop_after == Some(step) {
+                return Ok(self.last_eval);
+            }
+            if step % self.cfg.checkpoint_every == 0 && step != total {
+                self.checkpoint()?;
+            }
+        }
+        if let Some(b) = bar {
+            b.finish();
+        }
+        self.checkpoint()?;
+        self.write_status(State::Finished)?;
+        self.plot()?;
+        Ok(self.last_eval)
+    }
+
+    /// Draws `curve.png` from `eval.csv` (mean with a one-std band).
+    pub fn plot(&self) -> Result<(), TrainError> {
+        plot_curve(
+            &self.out,
+            &format!(
+                "{} on {} (seed {})",
+                self.cfg.spec.algo, self.cfg.env, self.cfg.seed
+            ),
+        )
+    }
+
+    /// Figure 2's measurement at this step, when due: rows appended to `bias.csv`.
+    fn measure_bias(&self) -> Result<(), TrainError> {
+        let Some(b) = &self.cfg.bias else {
+            return Ok(());
+        };
+        if self.step % b.every != 0 {
+            return Ok(());
+        }
+        let rows = crate::agents::measure::q_bias::measure(
+            &self.engine,
+            &self.replay,
+            &self.cfg.env,
+            b,
+            self.cfg.seed,
+            self.step,
+        )?;
+        run_folder::append_rows(&self.out, &rows)?;
+        Ok(())
+    }
+}
+
+/// `curve.png` of a run folder: the evaluation mean against steps, shaded +- one std.
+fn plot_curve(out: &Path, title: &str) -> Result<(), TrainError> {
+    let rows = run_folder::read_eval(out)?;
+    if rows.is_empty() {
+        return Ok(());
+    }
+    let x: Vec<f64> = rows.iter().map(|r| r.step as f64).collect();
+    let y: Vec<f64> = rows.iter().map(|r| r.mean).collect();
+    let lo: Vec<f64> = rows.iter().map(|r| r.mean - r.std).collect();
+    let hi: Vec<f64> = rows.iter().map(|r| r.mean + r.std).collect();
+    let series = crate::plot::Series::new("evaluation return", x, y)
+        .with_band(lo, hi)
+        .with_markers();
+    crate::plot::line_chart(
+        &out.join(run_folder::CURVE),
+        &crate::plot::Chart {
+            title,
+            x_label: "environment steps",
+            y_label: "undiscounted return (deterministic policy)",
+            log_y: false,
+        },
+        &[series],
+    )?;
+    Ok(())
+}
+
+/// Loads the policy of a saved run (its last checkpoint) and evaluates it over
+/// `episodes` episodes seeded from `seed` (the run's own seed by default).
+pub fn evaluate_run(
+    dir: &Path,
+    episodes: usize,
+    seed: Option<u64>,
+) -> Result<(usize, EvalStats), TrainError> {
+    if episodes == 0 {
+        return Err(TrainError::Zero { what: "episodes" });
+    }
+    let cfg = RunConfig::read(dir)?;
+    let seed = seed.unwrap_or(cfg.seed);
+    let mut t = Trainer::build(cfg, dir)?;
+    let (step, _) = checkpoint::load(
+        &dir.join(run_folder::CHECKPOINT),
+        &mut t.engine,
+        &mut t.replay,
+    )?;
+    let stats = evaluate(&t.engine, t.eval_env.as_mut(), episodes, seed)?;
+    Ok((step, stats))
+}

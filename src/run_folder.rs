@@ -1,0 +1,837 @@
+//! The run folder: the one contract between the trainer that writes it
+//! ([`crate::agents::run::trainer`]) and the sweep, the report and `opac eval` that read
+//! it. Every file name, header and row type lives here; nothing else spells them.
+//!
+//! - `config.json`: the [`RunConfig`] (every resolved hyper-parameter, the task, the
+//!   seed, the step budget, the crate version);
+//! - `status.json`: the [`Status`], `{"state": "running"|"finished", "step": N,
+//!   "total_steps": T}`;
+//! - `eval.csv`: [`EvalRow`]s under [`EvalRow::HEADER`], the undiscounted returns of the
+//!   deterministic policy;
+//! - `train.csv`: [`TrainRow`]s under [`TrainRow::HEADER`], means over each `log_every`
+//!   window of updates (`NaN` where a quantity does not apply);
+//! - `bias.csv` (with `--bias-every`): [`BiasRow`]s under [`BiasRow::HEADER`], one per
+//!   measured state (see [`crate::agents::measure::q_bias`]);
+//! - `checkpoint/`, complete once its `meta.json` exists (see
+//!   [`crate::agents::run::checkpoint`]);
+//! - `curve.png`, drawn from `eval.csv`.
+
+use crate::agents::spec::Spec;
+use serde::{Deserialize, Serialize};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+/// `config.json`: the [`RunConfig`].
+pub const CONFIG: &str = "config.json";
+/// `status.json`: the [`Status`].
+pub const STATUS: &str = "status.json";
+/// `eval.csv`: the [`EvalRow`]s.
+pub const EVAL: &str = "eval.csv";
+/// `train.csv`: the [`TrainRow`]s.
+pub const TRAIN: &str = "train.csv";
+/// `bias.csv`: the [`BiasRow`]s.
+pub const BIAS: &str = "bias.csv";
+/// `curve.png`: the evaluation curve.
+pub const CURVE: &str = "curve.png";
+/// The checkpoint's folder.
+pub const CHECKPOINT: &str = "checkpoint";
+/// Written last, atomically, by every checkpoint: a checkpoint exists when it does.
+pub const CHECKPOINT_META: &str = "meta.json";
+
+/// Why a run folder could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RunFolderError {
+    /// The operating system refused a read or a write.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// A file is there but does not hold what the contract says.
+    #[error("{path} is not valid: {message}")]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, with the line where there is one.
+        message: String,
+    },
+    /// The folder holds no `config.json`.
+    #[error("{0} holds no run (no config.json)")]
+    NoRun(PathBuf),
+}
+
+impl RunFolderError {
+    fn io(path: &Path, source: std::io::Error) -> Self {
+        RunFolderError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    fn malformed(path: &Path, message: impl Into<String>) -> Self {
+        RunFolderError::Malformed {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file, an fsync and a rename, so that a
+/// reader sees the old file or the new one, never a part.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunFolderError> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| RunFolderError::io(&tmp, e))?;
+        f.write_all(bytes)
+            .map_err(|e| RunFolderError::io(&tmp, e))?;
+        f.sync_all().map_err(|e| RunFolderError::io(&tmp, e))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| RunFolderError::io(path, e))
+}
+
+/// Reads `path` as text, `None` where it does not exist.
+fn read_optional(path: &Path) -> Result<Option<String>, RunFolderError> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Some(text)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(RunFolderError::io(path, e)),
+    }
+}
+
+/// Paper's values for Figure 2 (Sec. 7): 100 states, 50 episodes each.
+pub const DEFAULT_BIAS_STATES: usize = 100;
+/// Rollouts per measured state (Sec. 7).
+pub const DEFAULT_BIAS_EPISODES: usize = 50;
+/// Most steps per rollout (gamma^1000 < 5e-5, see [`crate::agents::measure::q_bias`]).
+pub const DEFAULT_BIAS_HORIZON: usize = 1000;
+
+/// Figure 2's bias measurement, as `config.json` stores it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BiasConfig {
+    /// Measure every this many environment steps.
+    pub every: usize,
+    /// K: states drawn from the replay buffer (uniformly, with replacement) per measurement.
+    pub states: usize,
+    /// E: rollouts per state.
+    pub episodes: usize,
+    /// Most steps per rollout, the stored action's step included.
+    pub horizon: usize,
+}
+
+impl BiasConfig {
+    /// Every `every` steps, with the paper's states and episodes and a 1000-step horizon.
+    pub fn new(every: usize) -> BiasConfig {
+        BiasConfig {
+            every,
+            states: DEFAULT_BIAS_STATES,
+            episodes: DEFAULT_BIAS_EPISODES,
+            horizon: DEFAULT_BIAS_HORIZON,
+        }
+    }
+
+    /// The first setting that is 0, by field name (`every`, `states`, `episodes`,
+    /// `horizon`).
+    pub fn zero_field(&self) -> Option<&'static str> {
+        [
+            ("every", self.every),
+            ("states", self.states),
+            ("episodes", self.episodes),
+            ("horizon", self.horizon),
+        ]
+        .into_iter()
+        .find(|(_, v)| *v == 0)
+        .map(|(what, _)| what)
+    }
+}
+
+/// Everything a run needs, as `config.json` stores it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// The task, by Gymnasium id.
+    pub env: String,
+    /// The seed every generator of the run derives from.
+    pub seed: u64,
+    /// Environment steps to train for.
+    pub steps: usize,
+    /// Evaluate every this many steps (and at the last).
+    pub eval_every: usize,
+    /// Episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Checkpoint every this many steps (and at the last).
+    pub checkpoint_every: usize,
+    /// A `train.csv` row every this many steps.
+    pub log_every: usize,
+    /// Threads of the products.
+    pub threads: usize,
+    /// Keep each transition's physics state in the replay buffer.
+    pub store_states: bool,
+    /// The engine's hyper-parameters.
+    #[serde(flatten)]
+    pub spec: Spec,
+    /// The version of the crate that made the run.
+    pub crate_version: String,
+    /// Figure 2's bias measurement (`bias.csv`), when asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias: Option<BiasConfig>,
+}
+
+impl RunConfig {
+    /// `steps` of `spec` on `env` from `seed`, evaluating 50 episodes every 5,000 steps,
+    /// checkpointing every 10,000, logging every 1,000, on one thread.
+    pub fn new(env: &str, spec: Spec, seed: u64, steps: usize) -> RunConfig {
+        RunConfig {
+            env: env.to_string(),
+            seed,
+            steps,
+            eval_every: 5_000,
+            eval_episodes: 50,
+            checkpoint_every: 10_000,
+            log_every: 1_000,
+            threads: 1,
+            store_states: false,
+            spec,
+            crate_version: env!("CARGO_PKG_VERSION").to_string(),
+            bias: None,
+        }
+    }
+
+    /// The run-level counts that must be at least 1, by field name.
+    pub fn counts(&self) -> [(&'static str, usize); 6] {
+        [
+            ("steps", self.steps),
+            ("eval_every", self.eval_every),
+            ("eval_episodes", self.eval_episodes),
+            ("checkpoint_every", self.checkpoint_every),
+            ("log_every", self.log_every),
+            ("threads", self.threads),
+        ]
+    }
+
+    /// Reads `dir/config.json`.
+    pub fn read(dir: &Path) -> Result<RunConfig, RunFolderError> {
+        let path = dir.join(CONFIG);
+        let text = read_optional(&path)?.ok_or_else(|| RunFolderError::NoRun(dir.to_path_buf()))?;
+        serde_json::from_str(&text).map_err(|e| RunFolderError::malformed(&path, e.to_string()))
+    }
+
+    /// Writes `dir/config.json`, atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), RunFolderError> {
+        let json = serde_json::to_string_pretty(self).expect("a RunConfig serialises");
+        write_atomic(&dir.join(CONFIG), json.as_bytes())
+    }
+}
+
+/// The settings that say which run a folder holds, read from `config.json` as far as it
+/// has them: the sweep compares them with what it plans before it skips or resumes.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+pub struct RunIdentity {
+    /// The task.
+    pub env: Option<String>,
+    /// The algorithm.
+    pub algo: Option<crate::agents::spec::Algo>,
+    /// The seed.
+    pub seed: Option<u64>,
+    /// The step budget.
+    pub steps: Option<u64>,
+    /// The number of critics.
+    pub critics: Option<usize>,
+    /// The target rule.
+    pub target_rule: Option<crate::targets::RuleKind>,
+}
+
+impl RunIdentity {
+    /// Reads the identity from `dir/config.json`, `None` where the file does not exist.
+    pub fn read(dir: &Path) -> Result<Option<RunIdentity>, RunFolderError> {
+        let path = dir.join(CONFIG);
+        let Some(text) = read_optional(&path)? else {
+            return Ok(None);
+        };
+        let value: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| RunFolderError::malformed(&path, e.to_string()))?;
+        if !value.is_object() {
+            return Err(RunFolderError::malformed(&path, "not a JSON object"));
+        }
+        serde_json::from_value(value)
+            .map(Some)
+            .map_err(|e| RunFolderError::malformed(&path, e.to_string()))
+    }
+
+    /// Each setting both identities have and disagree on, described as `what is X there,
+    /// the sweep asks Y`. Settings either side lacks are not compared.
+    pub fn differences(&self, wanted: &RunIdentity) -> Vec<String> {
+        fn compare<T: PartialEq + Serialize>(
+            out: &mut Vec<String>,
+            what: &str,
+            got: &Option<T>,
+            want: &Option<T>,
+        ) {
+            if let (Some(g), Some(w)) = (got, want) {
+                if g != w {
+                    let json = |v: &T| serde_json::to_string(v).expect("settings serialise");
+                    out.push(format!(
+                        "{what} is {} there, the sweep asks {}",
+                        json(g),
+                        json(w)
+                    ));
+                }
+            }
+        }
+        let mut out = Vec::new();
+        compare(&mut out, "env", &self.env, &wanted.env);
+        compare(&mut out, "algo", &self.algo, &wanted.algo);
+        compare(&mut out, "seed", &self.seed, &wanted.seed);
+        compare(&mut out, "steps", &self.steps, &wanted.steps);
+        compare(&mut out, "critics", &self.critics, &wanted.critics);
+        compare(
+            &mut out,
+            "target_rule",
+            &self.target_rule,
+            &wanted.target_rule,
+        );
+        out
+    }
+}
+
+/// Whether a run is still going.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum State {
+    /// Started and not finished: training, or stopped at a checkpoint.
+    Running,
+    /// Trained to its step budget.
+    Finished,
+}
+
+/// `status.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Status {
+    /// Running or finished.
+    pub state: State,
+    /// Environment steps done at the last write.
+    pub step: u64,
+    /// The run's step budget.
+    pub total_steps: u64,
+}
+
+impl Status {
+    /// Reads `dir/status.json`, `None` where the file does not exist.
+    pub fn read(dir: &Path) -> Result<Option<Status>, RunFolderError> {
+        let path = dir.join(STATUS);
+        let Some(text) = read_optional(&path)? else {
+            return Ok(None);
+        };
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| RunFolderError::malformed(&path, e.to_string()))
+    }
+
+    /// Writes `dir/status.json`, atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), RunFolderError> {
+        let json = serde_json::to_string(self).expect("a Status serialises");
+        write_atomic(&dir.join(STATUS), json.as_bytes())
+    }
+}
+
+/// A row type of one of the run's CSV logs.
+pub trait LogRow: Sized {
+    /// The log's file name in the run folder.
+    const FILE: &'static str;
+    /// The header line.
+    const HEADER: &'static str;
+    /// The row as a CSV line, without the newline.
+    fn csv(&self) -> String;
+    /// Parses the fields of one line (already split at commas); `None` where they do not
+    /// make a row.
+    fn parse(fields: &[&str]) -> Option<Self>;
+    /// The row's training step.
+    fn step(&self) -> u64;
+}
+
+/// One row of `eval.csv`: the returns over the evaluation episodes at a training step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalRow {
+    /// The training step.
+    pub step: u64,
+    /// Mean undiscounted return.
+    pub mean: f64,
+    /// Population standard deviation of the returns.
+    pub std: f64,
+    /// The lowest return.
+    pub min: f64,
+    /// The highest return.
+    pub max: f64,
+}
+
+impl LogRow for EvalRow {
+    const FILE: &'static str = EVAL;
+    const HEADER: &'static str = "step,mean,std,min,max";
+
+    fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{}",
+            self.step, self.mean, self.std, self.min, self.max
+        )
+    }
+
+    fn parse(v: &[&str]) -> Option<Self> {
+        let [step, mean, std, min, max] = v else {
+            return None;
+        };
+        let f = |s: &str| s.trim().parse::<f64>().ok().filter(|x| x.is_finite());
+        Some(EvalRow {
+            step: step.trim().parse().ok()?,
+            mean: f(mean)?,
+            std: f(std)?,
+            min: f(min)?,
+            max: f(max)?,
+        })
+    }
+
+    fn step(&self) -> u64 {
+        self.step
+    }
+}
+
+/// One row of `train.csv`: means over the updates of one `log_every` window (`NaN`
+/// where a quantity does not apply, e.g. alpha without soft targets).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainRow {
+    /// The training step that closed the window.
+    pub step: u64,
+    /// Mean critic loss.
+    pub critic_loss: f64,
+    /// Mean actor loss over the window's actor updates.
+    pub actor_loss: f64,
+    /// The temperature at the window's last update.
+    pub alpha: f64,
+    /// Mean of the critics' estimates on the batches.
+    pub mean_q: f64,
+    /// Mean entropy estimate over the window's actor updates.
+    pub entropy: f64,
+}
+
+impl LogRow for TrainRow {
+    const FILE: &'static str = TRAIN;
+    const HEADER: &'static str = "step,critic_loss,actor_loss,alpha,mean_q,entropy";
+
+    fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{}",
+            self.step, self.critic_loss, self.actor_loss, self.alpha, self.mean_q, self.entropy
+        )
+    }
+
+    fn parse(v: &[&str]) -> Option<Self> {
+        let [step, critic_loss, actor_loss, alpha, mean_q, entropy] = v else {
+            return None;
+        };
+        let f = |s: &str| s.trim().parse::<f64>().ok();
+        Some(TrainRow {
+            step: step.trim().parse().ok()?,
+            critic_loss: f(critic_loss)?,
+            actor_loss: f(actor_loss)?,
+            alpha: f(alpha)?,
+            mean_q: f(mean_q)?,
+            entropy: f(entropy)?,
+        })
+    }
+
+    fn step(&self) -> u64 {
+        self.step
+    }
+}
+
+/// One measured state, a row of `bias.csv` (Figure 2; see
+/// [`crate::agents::measure::q_bias`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BiasRow {
+    /// The training step of the measurement.
+    pub step: u64,
+    /// Which of the measurement's K states, 0..K-1.
+    pub state: usize,
+    /// The replay slot the state came from.
+    pub slot: usize,
+    /// Mean discounted return of the rollouts: the true value's estimate.
+    pub true_q: f64,
+    /// Population standard deviation of those returns.
+    pub true_q_std: f64,
+    /// The target rule over the target critics at `(s, a)`.
+    pub predicted_q: f64,
+    /// Mean rollout length in steps.
+    pub mean_length: f64,
+}
+
+impl LogRow for BiasRow {
+    const FILE: &'static str = BIAS;
+    const HEADER: &'static str = "step,state,slot,true_q,true_q_std,predicted_q,mean_length";
+
+    fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{}",
+            self.step,
+            self.state,
+            self.slot,
+            self.true_q,
+            self.true_q_std,
+            self.predicted_q,
+            self.mean_length
+        )
+    }
+
+    fn parse(v: &[&str]) -> Option<Self> {
+        let [step, state, slot, true_q, true_q_std, predicted_q, mean_length] = v else {
+            return None;
+        };
+        let f = |s: &str| s.trim().parse::<f64>().ok();
+        Some(BiasRow {
+            step: step.trim().parse().ok()?,
+            state: state.trim().parse().ok()?,
+            slot: slot.trim().parse().ok()?,
+            true_q: f(true_q)?,
+            true_q_std: f(true_q_std)?,
+            predicted_q: f(predicted_q)?,
+            mean_length: f(mean_length)?,
+        })
+    }
+
+    fn step(&self) -> u64 {
+        self.step
+    }
+}
+
+/// Starts the log of `R` in `dir`: the header line alone.
+pub fn start_log<R: LogRow>(dir: &Path) -> Result<(), RunFolderError> {
+    let path = dir.join(R::FILE);
+    std::fs::write(&path, format!("{}\n", R::HEADER)).map_err(|e| RunFolderError::io(&path, e))
+}
+
+/// Appends `rows` to their log in `dir`.
+pub fn append_rows<R: LogRow>(dir: &Path, rows: &[R]) -> Result<(), RunFolderError> {
+    let path = dir.join(R::FILE);
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&path)
+        .map_err(|e| RunFolderError::io(&path, e))?;
+    let mut text = String::new();
+    for r in rows {
+        text.push_str(&r.csv());
+        text.push('\n');
+    }
+    f.write_all(text.as_bytes())
+        .map_err(|e| RunFolderError::io(&path, e))
+}
+
+/// Reads the log of `R` in `dir`, checking its header, every row, and that steps never
+/// go back (a log may hold several rows of one step, as `bias.csv` does).
+pub fn read_log<R: LogRow>(dir: &Path) -> Result<Vec<R>, RunFolderError> {
+    let path = dir.join(R::FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| RunFolderError::io(&path, e))?;
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or("");
+    if header.split(',').map(str::trim).ne(R::HEADER.split(',')) {
+        return Err(RunFolderError::malformed(
+            &path,
+            format!("header is '{header}', expected '{}'", R::HEADER),
+        ));
+    }
+    let mut rows: Vec<R> = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let fields: Vec<&str> = line.split(',').collect();
+        let row = R::parse(&fields).ok_or_else(|| {
+            RunFolderError::malformed(&path, format!("row {} is malformed: `{line}`", i + 2))
+        })?;
+        if let Some(last) = rows.last() {
+            if row.step() < last.step() {
+                return Err(RunFolderError::malformed(
+                    &path,
+                    format!(
+                        "row {}: step {} goes back from step {}",
+                        i + 2,
+                        row.step(),
+                        last.step()
+                    ),
+                ));
+            }
+        }
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// Reads `eval.csv`: [`read_log`], and each step once.
+pub fn read_eval(dir: &Path) -> Result<Vec<EvalRow>, RunFolderError> {
+    let rows: Vec<EvalRow> = read_log(dir)?;
+    if let Some(w) = rows.windows(2).find(|w| w[1].step == w[0].step) {
+        return Err(RunFolderError::malformed(
+            &dir.join(EVAL),
+            format!("step {} appears twice", w[0].step),
+        ));
+    }
+    Ok(rows)
+}
+
+/// Keeps the header and the rows with step <= `step` of the log `file` in `dir` (a
+/// resumed run drops what was written after its checkpoint).
+pub fn truncate_log(dir: &Path, file: &str, step: u64) -> Result<(), RunFolderError> {
+    let path = dir.join(file);
+    let text = std::fs::read_to_string(&path).map_err(|e| RunFolderError::io(&path, e))?;
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let keep = i == 0
+            || line
+                .split(',')
+                .next()
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= step);
+        if keep {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    write_atomic(&path, out.as_bytes())
+}
+
+/// Whether `dir` holds a run: its config or its checkpoint.
+pub fn holds_run(dir: &Path) -> bool {
+    dir.join(CONFIG).exists() || dir.join(CHECKPOINT).exists()
+}
+
+/// Removes the run's own files from `dir` (those this module names, nothing else).
+pub fn remove_run(dir: &Path) -> Result<(), RunFolderError> {
+    for f in [CONFIG, EVAL, TRAIN, STATUS, CURVE, BIAS] {
+        let p = dir.join(f);
+        if p.exists() {
+            std::fs::remove_file(&p).map_err(|e| RunFolderError::io(&p, e))?;
+        }
+    }
+    let ck = dir.join(CHECKPOINT);
+    if ck.exists() {
+        std::fs::remove_dir_all(&ck).map_err(|e| RunFolderError::io(&ck, e))?;
+    }
+    Ok(())
+}
+
+/// Where a run stands, as far as the sweep is concerned.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Condition {
+    /// No folder: start it.
+    Absent,
+    /// `status.json` says finished: skip it.
+    Finished {
+        /// The step it finished at.
+        step: u64,
+    },
+    /// Interrupted after a checkpoint: `opac train --resume` continues it.
+    Resumable {
+        /// The step of `status.json`, where it has one.
+        step: Option<u64>,
+    },
+    /// Created by `opac train` (it has `config.json`) but stopped before its first
+    /// checkpoint, so there is nothing to resume: start it again.
+    NoCheckpoint,
+    /// A folder that `opac train` did not make: leave it alone.
+    Foreign,
+}
+
+/// Says where the run in `dir` stands.
+pub fn inspect(dir: &Path) -> Result<Condition, RunFolderError> {
+    if !dir.exists() {
+        return Ok(Condition::Absent);
+    }
+    if !dir.is_dir() {
+        return Ok(Condition::Foreign);
+    }
+    // An empty folder is what a trainer killed between creating it and writing its
+    // config leaves; starting there loses nothing.
+    if std::fs::read_dir(dir)
+        .map_err(|e| RunFolderError::io(dir, e))?
+        .next()
+        .is_none()
+    {
+        return Ok(Condition::Absent);
+    }
+    let status = Status::read(dir)?;
+    if let Some(Status {
+        state: State::Finished,
+        step,
+        ..
+    }) = status
+    {
+        return Ok(Condition::Finished { step });
+    }
+    if RunIdentity::read(dir)?.is_none() {
+        return Ok(Condition::Foreign);
+    }
+    if dir.join(CHECKPOINT).join(CHECKPOINT_META).is_file() {
+        Ok(Condition::Resumable {
+            step: status.map(|s| s.step),
+        })
+    } else {
+        Ok(Condition::NoCheckpoint)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("opac-runfolder-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn conditions_follow_the_folder() {
+        let root = scratch("cond");
+        let dir = root.join("run");
+        assert_eq!(inspect(&dir).unwrap(), Condition::Absent);
+        // An empty folder counts as absent.
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::Absent);
+        // A folder holding something else, without a config, is not ours.
+        std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::Foreign);
+        std::fs::remove_file(dir.join("notes.txt")).unwrap();
+        std::fs::write(dir.join(CONFIG), r#"{"env":"X","seed":1}"#).unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::NoCheckpoint);
+        std::fs::create_dir_all(dir.join(CHECKPOINT)).unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::NoCheckpoint);
+        // Tensors without meta.json: a checkpoint killed while being written.
+        std::fs::write(dir.join(CHECKPOINT).join("tensors.safetensors"), "x").unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::NoCheckpoint);
+        std::fs::write(dir.join(CHECKPOINT).join(CHECKPOINT_META), "{}").unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::Resumable { step: None });
+        std::fs::write(
+            dir.join(STATUS),
+            r#"{"state":"running","step":40,"total_steps":100}"#,
+        )
+        .unwrap();
+        assert_eq!(
+            inspect(&dir).unwrap(),
+            Condition::Resumable { step: Some(40) }
+        );
+        std::fs::write(
+            dir.join(STATUS),
+            r#"{"state":"finished","step":100,"total_steps":100}"#,
+        )
+        .unwrap();
+        assert_eq!(inspect(&dir).unwrap(), Condition::Finished { step: 100 });
+        std::fs::write(dir.join(STATUS), r#"{"state":"bogus"}"#).unwrap();
+        assert!(matches!(
+            inspect(&dir),
+            Err(RunFolderError::Malformed { .. })
+        ));
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn identities_differ_only_where_both_have_a_setting() {
+        let got: RunIdentity =
+            serde_json::from_str(r#"{"env":"A","seed":1,"steps":100,"lr":0.1}"#).unwrap();
+        let same = RunIdentity {
+            env: Some("A".into()),
+            steps: Some(100),
+            critics: Some(3),
+            ..RunIdentity::default()
+        };
+        assert!(got.differences(&same).is_empty());
+        let other = RunIdentity {
+            seed: Some(2),
+            env: Some("B".into()),
+            ..RunIdentity::default()
+        };
+        let d = got.differences(&other);
+        assert_eq!(d.len(), 2, "{d:?}");
+        assert!(d[0].starts_with("env is \"A\" there"), "{d:?}");
+    }
+
+    #[test]
+    fn status_is_written_as_the_contract_spells_it() {
+        let dir = scratch("status");
+        let s = Status {
+            state: State::Running,
+            step: 5,
+            total_steps: 10,
+        };
+        s.write(&dir).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join(STATUS)).unwrap(),
+            r#"{"state":"running","step":5,"total_steps":10}"#
+        );
+        assert_eq!(Status::read(&dir).unwrap(), Some(s));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn eval_csv_is_checked() {
+        let dir = scratch("eval");
+        std::fs::write(
+            dir.join(EVAL),
+            "step,mean,std,min,max\n0,1.5,0.1,1,2\n10,2,0,2,2\n",
+        )
+        .unwrap();
+        let rows = read_eval(&dir).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[1].step, 10);
+        assert_eq!(rows[0].mean, 1.5);
+        for bad in [
+            "step,mean\n0,1\n",
+            "step,mean,std,min,max\n0,1,0,1\n",
+            "step,mean,std,min,max\n0,x,0,1,1\n",
+            "step,mean,std,min,max\n0,NaN,0,1,1\n",
+            "step,mean,std,min,max\n5,1,0,1,1\n5,1,0,1,1\n",
+            "step,mean,std,min,max\n5,1,0,1,1\n4,1,0,1,1\n",
+        ] {
+            std::fs::write(dir.join(EVAL), bad).unwrap();
+            assert!(
+                matches!(read_eval(&dir), Err(RunFolderError::Malformed { .. })),
+                "{bad}"
+            );
+        }
+        std::fs::remove_file(dir.join(EVAL)).unwrap();
+        assert!(matches!(read_eval(&dir), Err(RunFolderError::Io { .. })));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn rows_round_trip_through_their_logs() {
+        let dir = scratch("rows");
+        start_log::<TrainRow>(&dir).unwrap();
+        let rows = [
+            TrainRow {
+                step: 1000,
+                critic_loss: 0.5,
+                actor_loss: f64::NAN,
+                alpha: 0.25,
+                mean_q: -3.0,
+                entropy: 1.5,
+            },
+            TrainRow {
+                step: 2000,
+                critic_loss: 0.125,
+                actor_loss: -2.0,
+                alpha: f64::NAN,
+                mean_q: 4.0,
+                entropy: f64::NAN,
+            },
+        ];
+        append_rows(&dir, &rows).unwrap();
+        let text = std::fs::read_to_string(dir.join(TRAIN)).unwrap();
+        assert_eq!(
+            text,
+            "step,critic_loss,actor_loss,alpha,mean_q,entropy\n\
+             1000,0.5,NaN,0.25,-3,1.5\n2000,0.125,-2,NaN,4,NaN\n"
+        );
+        let back: Vec<TrainRow> = read_log(&dir).unwrap();
+        assert_eq!(back.len(), 2);
+        assert_eq!(back[1].csv(), rows[1].csv());
+        truncate_log(&dir, TRAIN, 1500).unwrap();
+        assert_eq!(read_log::<TrainRow>(&dir).unwrap().len(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
