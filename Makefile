@@ -1,6 +1,7 @@
 # The two commands of the README, and the set-up both run first.
 #   make run    the main job
-#   make test   formatting, lints, the whole test suite, and the real-Slurm sweep test
+#   make test   formatting, lints, the whole test suite (with the default features, with
+#               none, with `deep` alone and with `mujoco` alone), and the real-Slurm sweep test
 #               (scripts/slurm-test.sh installs slurm-wlm and munge with apt where missing,
 #               runs a one-node cluster on localhost, and prints SKIP where it cannot)
 # `make setup` fetches MuJoCo 3.17.0 and the Gymnasium 1.4.0 task models into ./vendor
@@ -14,12 +15,31 @@ setup:
 
 # OPAC (Table 4) on InvertedPendulum-v5, with two changes for a ~15-minute budget on two
 # vCPUs: 256-unit layers (a quarter of the 512-unit layers' cost) and 5,000 random steps.
-# Leaves runs/opac-invpend/{config.json,eval.csv,train.csv,curve.png,checkpoint/}.
-run: setup
-	$(CARGO) run --release -- train --env InvertedPendulum-v5 --algo opac --steps 25000 --random-steps 5000 --hidden 256,256 --eval-every 2500 --eval-episodes 10 --seed 0 --out runs/opac-invpend --force
+# Leaves $(RUN)/{config.json,eval.csv,train.csv,curve.png,checkpoint/}. An earlier run there
+# is never overwritten: a finished one is left as it is (with a note on how to redo it), an
+# interrupted one is resumed from its checkpoint. `make run RUN=runs/other` writes beside it.
+RUN ?= runs/opac-invpend
+TRAIN_FLAGS = --env InvertedPendulum-v5 --algo opac --steps 25000 --random-steps 5000 --hidden 256,256 --eval-every 2500 --eval-episodes 10 --seed 0
 
+run: setup
+	@if grep -qs '"state":"finished"' $(RUN)/status.json; then \
+	  echo "make run: $(RUN) already holds a finished run (see $(RUN)/curve.png and eval.csv)."; \
+	  echo "To redo it, remove it first (rm -r $(RUN)), or write beside it: make run RUN=runs/opac-invpend-2"; \
+	elif [ -f $(RUN)/checkpoint/meta.json ]; then \
+	  echo "make run: resuming the interrupted run in $(RUN)"; \
+	  $(CARGO) run --release -- train --resume $(RUN); \
+	else \
+	  $(CARGO) run --release -- train $(TRAIN_FLAGS) --out $(RUN); \
+	fi
+
+# The layers alone too: no features (targets, theory, tabular, plots), `deep` alone and
+# `mujoco` alone (see the README's "Layout"); `cli` alone is the default set.
 test: setup
 	$(CARGO) fmt --check
 	$(CARGO) clippy --all-targets -- -D warnings
+	$(CARGO) clippy --all-targets --no-default-features -- -D warnings
 	$(CARGO) test
+	$(CARGO) test --no-default-features
+	$(CARGO) test --no-default-features --features deep
+	$(CARGO) test --no-default-features --features mujoco
 	scripts/slurm-test.sh
