@@ -24,6 +24,8 @@
 //! A theory-only user depends on `opac = { version = "0.1", default-features = false }`.
 
 #![warn(missing_docs)]
+// The map above links the feature-gated modules, which a smaller build leaves out.
+#![cfg_attr(not(feature = "cli"), allow(rustdoc::broken_intra_doc_links))]
 
 #[cfg(feature = "deep")]
 pub mod agents;

@@ -46,7 +46,7 @@ pub enum TabularError {
         p: f64,
     },
     /// A probability row that does not sum to 1 within
-    /// [`PROBABILITY_TOLERANCE`](mdp::PROBABILITY_TOLERANCE).
+    /// [`PROBABILITY_TOLERANCE`](super::mdp::PROBABILITY_TOLERANCE).
     #[error("probabilities of row ({s}, {a}) sum to {sum}, not 1 (tolerance 1e-9)")]
     RowSum {
         /// The state.
@@ -90,10 +90,10 @@ pub enum TabularError {
         /// The number of states.
         states: usize,
     },
-    /// A Dirichlet concentration for [`FiniteMdp::random`] that is not positive and finite.
+    /// A Dirichlet concentration for [`FiniteMdp::random`](super::mdp::FiniteMdp::random) that is not positive and finite.
     #[error("the Dirichlet concentration must be finite and > 0, got {0}")]
     BadConcentration(f64),
-    /// [`FiniteMdp::max_bias`] with fewer than two actions in `B`.
+    /// [`FiniteMdp::max_bias`](super::mdp::FiniteMdp::max_bias) with fewer than two actions in `B`.
     #[error("the maximization-bias MDP needs at least 2 actions in B, got {0}")]
     TooFewBActions(usize),
     /// A solver tolerance that is not positive and finite.
@@ -114,7 +114,7 @@ pub enum TabularError {
     /// An exploration rate outside `[0, 1]`.
     #[error("epsilon must lie in [0, 1], got {0}")]
     EpsilonOutOfRange(f64),
-    /// A non-finite initial value or a negative half-width ([`TableInit`]).
+    /// A non-finite initial value or a negative half-width ([`TableInit`](super::learner::TableInit)).
     #[error("table initialisation value must be finite (and a half-width >= 0), got {0}")]
     BadInit(f64),
     /// Maxmin Q-learning with no tables.
@@ -129,7 +129,7 @@ pub enum TabularError {
     /// An experiment with no checkpoints.
     #[error("the number of checkpoints must be at least 1, got 0")]
     ZeroCheckpoints,
-    /// A learner name that [`LearnerKind`] does not know.
+    /// A learner name that [`LearnerKind`](super::learner::LearnerKind) does not know.
     #[error("unknown learner '{0}' (known: q_learning, double_q, clipped_double_q, clipped_triple_q, clipped_triple_q_one_table, maxmin_q, tadd)")]
     UnknownLearner(String),
     /// An empty learner list.

@@ -60,7 +60,7 @@ pub fn with_kernels<R>(kernels: Kernels, f: impl FnOnce() -> R) -> R {
     f()
 }
 
-/// An operand of [`gemm`]: a row-major matrix or a transposed view of one, as element
+/// An operand of [`gemm()`]: a row-major matrix or a transposed view of one, as element
 /// strides.
 #[derive(Debug, Clone, Copy)]
 pub struct View<'a> {

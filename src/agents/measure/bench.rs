@@ -1,10 +1,10 @@
 //! Where the time of a training step goes (`opac bench`).
 //!
-//! [`run`] builds the engine of a preset on a task's shapes, fills a replay buffer with
-//! random transitions (so that updates run from the first step), then repeats the
-//! training loop's step exactly as [`crate::agents::run::trainer::Trainer`] does past its random phase:
-//! act, step the environment, store the transition, sample a batch, and one
-//! [`Engine::update_timed`]. It reports the wall time of each part, the floating-point
+//! [`run`] builds the trainer of a preset on a task in memory, fills its replay buffer
+//! with random transitions (so that updates run from the first step), then times the
+//! trainer's own step, [`Trainer::train_step`], past its random phase: act, step the
+//! environment, store the transition, sample a batch, and one update. It reports the
+//! wall time of each part, the floating-point
 //! work of the step ([`StepFlops`]) and the rate that gives, next to the rate of a large
 //! single-precision matrix product measured in the same process with the same kernels
 //! as the layers' products (`gemm` 0.19, [`crate::agents::kernels::linear`]), so the ratio stays

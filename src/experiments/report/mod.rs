@@ -21,7 +21,7 @@
 //! The parts, each depending only on those before it: [`scan`] finds the run folders
 //! and reads them through the run-folder contract; [`analysis`] computes curves, tables
 //! and statistics; [`figure2`] draws the bias figure; [`table`] is the one CSV writer;
-//! [`write`] writes every figure and table.
+//! [`mod@write`] writes every figure and table.
 
 pub mod analysis;
 pub mod figure2;
