@@ -16,6 +16,7 @@
 //!   [`crate::agents::run::checkpoint`]);
 //! - `curve.png`, drawn from `eval.csv`.
 
+use crate::agents::run::collect::EvalStats;
 use crate::agents::spec::Spec;
 use serde::{Deserialize, Serialize};
 use std::io::Write as _;
@@ -362,6 +363,29 @@ pub struct EvalRow {
     pub min: f64,
     /// The highest return.
     pub max: f64,
+}
+
+impl EvalRow {
+    /// The row of an evaluation at `step`.
+    pub fn new(step: u64, e: &EvalStats) -> EvalRow {
+        EvalRow {
+            step,
+            mean: e.mean,
+            std: e.std,
+            min: e.min,
+            max: e.max,
+        }
+    }
+
+    /// The evaluation the row records.
+    pub fn stats(&self) -> EvalStats {
+        EvalStats {
+            mean: self.mean,
+            std: self.std,
+            min: self.min,
+            max: self.max,
+        }
+    }
 }
 
 impl LogRow for EvalRow {

@@ -303,12 +303,7 @@ impl Trainer {
         if t.cfg.bias.is_some() {
             run_folder::truncate_log(out, BiasRow::FILE, step as u64)?;
         }
-        t.last_eval = run_folder::read_eval(out)?.last().map(|r| EvalStats {
-            mean: r.mean,
-            std: r.std,
-            min: r.min,
-            max: r.max,
-        });
+        t.last_eval = run_folder::read_eval(out)?.last().map(EvalRow::stats);
         Ok(t)
     }
 
@@ -466,16 +461,7 @@ impl Trainer {
                     self.cfg.eval_episodes,
                     self.cfg.seed,
                 )?;
-                run_folder::append_rows(
-                    &self.out,
-                    &[EvalRow {
-                        step: step as u64,
-                        mean: e.mean,
-                        std: e.std,
-                        min: e.min,
-                        max: e.max,
-                    }],
-                )?;
+                run_folder::append_rows(&self.out, &[EvalRow::new(step as u64, &e)])?;
                 self.last_eval = Some(e);
                 self.plot()?;
             }
