@@ -264,11 +264,6 @@ impl Engine {
         &self.spec
     }
 
-    /// The target rule over the target critics.
-    pub fn rule(&self) -> &TargetRule {
-        &self.rule
-    }
-
     /// The actor `pi_theta`.
     pub fn actor(&self) -> &Actor {
         &self.actor

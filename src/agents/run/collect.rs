@@ -7,7 +7,7 @@
 
 use crate::agents::engine::Engine;
 use crate::agents::replay::ReplayBuffer;
-use crate::envs::{Env, EnvError, EnvSpec, PhysState};
+use crate::envs::{Env, EnvError, PhysState};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -100,21 +100,6 @@ impl Collector {
             obs,
             next_obs: vec![0.0; dim],
         }
-    }
-
-    /// The environment's sizes and bounds.
-    pub fn spec(&self) -> &EnvSpec {
-        self.env.spec()
-    }
-
-    /// The environment, read-only (for its physics-state sizes).
-    pub fn env(&self) -> &dyn Env {
-        self.env.as_ref()
-    }
-
-    /// The observation the next step acts on.
-    pub fn obs(&self) -> &[f64] {
-        &self.obs
     }
 
     /// One environment step of training:
