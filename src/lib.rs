@@ -9,7 +9,8 @@
 //!   - [`theory`]: the paper's closed forms; [`montecarlo`]: the estimators that check
 //!     them;
 //!   - [`tabular`]: finite MDPs with exact `Q*` and the tabular learners (Theorem 1);
-//!   - [`plot`]: the figures; [`alloc_count`]: a counting global allocator.
+//!   - [`plot`]: the figures; [`alloc_count`]: a counting global allocator;
+//!     [`resources`]: memory estimates checked before allocating.
 //! - feature `deep` or `mujoco`: [`envs`], Gymnasium-shaped environments (the toy task;
 //!   with `mujoco`, the six MuJoCo v5 tasks).
 //! - feature `deep`:
@@ -38,6 +39,7 @@ pub mod envs;
 pub mod experiments;
 pub mod montecarlo;
 pub mod plot;
+pub mod resources;
 #[cfg(feature = "deep")]
 pub mod run_folder;
 pub mod tabular;
