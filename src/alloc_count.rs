@@ -1,5 +1,5 @@
-//! A counting global allocator: the system allocator plus two relaxed counters, the
-//! number of allocations and the bytes live. The `opac` binary and the steady-state
+//! A counting global allocator: the system allocator plus relaxed counters: the
+//! number of allocations, the bytes live and their peak. The `opac` binary and the steady-state
 //! memory test install it (`#[global_allocator]`); `opac bench` reports allocations per
 //! step from it. Where it is not installed the counters stay at zero
 //! ([`installed`] says which).
@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicBool, AtomicI64, AtomicU64, Ordering::Relaxed};
 
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 static LIVE_BYTES: AtomicI64 = AtomicI64::new(0);
+static PEAK_BYTES: AtomicI64 = AtomicI64::new(0);
 static SEEN: AtomicBool = AtomicBool::new(false);
 
 /// The system allocator, counted.
@@ -37,7 +38,8 @@ unsafe impl GlobalAlloc for Counting {
 /// One allocation (or reallocation) that changed the live bytes by `bytes`.
 fn count(bytes: i64) {
     ALLOCATIONS.fetch_add(1, Relaxed);
-    LIVE_BYTES.fetch_add(bytes, Relaxed);
+    let live = LIVE_BYTES.fetch_add(bytes, Relaxed) + bytes;
+    PEAK_BYTES.fetch_max(live, Relaxed);
     SEEN.store(true, Relaxed);
 }
 
@@ -49,6 +51,18 @@ pub fn allocations() -> u64 {
 /// Bytes allocated and not yet freed, over all threads.
 pub fn live_bytes() -> i64 {
     LIVE_BYTES.load(Relaxed)
+}
+
+/// The most bytes live at once since the last [`reset_peak`] (or the start).
+pub fn peak_live_bytes() -> i64 {
+    PEAK_BYTES.load(Relaxed)
+}
+
+/// Starts a new peak at the bytes live now; returns them.
+pub fn reset_peak() -> i64 {
+    let live = LIVE_BYTES.load(Relaxed);
+    PEAK_BYTES.store(live, Relaxed);
+    live
 }
 
 /// Whether [`Counting`] is this program's allocator (it has counted something).

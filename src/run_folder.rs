@@ -14,7 +14,8 @@
 //!   measured state (see [`crate::agents::measure::q_bias`]);
 //! - `checkpoint/`, complete once its `meta.json` exists (see
 //!   [`crate::agents::run::checkpoint`]);
-//! - `curve.png`, drawn from `eval.csv`.
+//! - `curve.png`, drawn from `eval.csv`;
+//! - `train.lock` while a trainer writes the folder (see [`FolderLock`]).
 
 use crate::agents::run::collect::EvalStats;
 use crate::agents::spec::Spec;
@@ -80,16 +81,141 @@ impl RunFolderError {
 }
 
 /// Writes `bytes` to `path` through a temporary file, an fsync and a rename, so that a
-/// reader sees the old file or the new one, never a part.
+/// reader sees the old file or the new one, never a part (see [`write_atomic_with`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunFolderError> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Streams `write`'s output to `path` atomically: into `path` with the extension `tmp`,
+/// flushed and fsynced, renamed over `path`, and the folder fsynced, so that once this
+/// returns the new file survives a crash, and until then the old one is intact. On any
+/// failure (a full disk, say) the temporary file is removed and the error names `path`.
+pub fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> Result<(), RunFolderError> {
     let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| RunFolderError::io(&tmp, e))?;
-        f.write_all(bytes)
-            .map_err(|e| RunFolderError::io(&tmp, e))?;
-        f.sync_all().map_err(|e| RunFolderError::io(&tmp, e))?;
+    let written = (|| {
+        let file = std::fs::File::create(&tmp)?;
+        let mut w = std::io::BufWriter::with_capacity(1 << 16, file);
+        write(&mut w)?;
+        let file = w.into_inner().map_err(|e| e.into_error())?;
+        file.sync_all()
+    })();
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(RunFolderError::io(path, e));
     }
-    std::fs::rename(&tmp, path).map_err(|e| RunFolderError::io(path, e))
+    if let Err(e) = std::fs::rename(&tmp, path) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(RunFolderError::io(path, e));
+    }
+    sync_parent(path)
+}
+
+/// Fsyncs the folder holding `path`, so that a rename into it is durable.
+fn sync_parent(path: &Path) -> Result<(), RunFolderError> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| RunFolderError::io(dir, e))
+}
+
+/// `train.lock`: held by the one trainer writing a run folder.
+pub const LOCK: &str = "train.lock";
+
+/// An exclusive lock on a folder, held by one process: an advisory `flock` on a lock
+/// file holding `pid P on HOST` (for the refusal message). The kernel releases it when
+/// the process dies, however it dies, so a lock left by a killed process is simply taken
+/// over. The file is removed when the lock is dropped.
+#[derive(Debug)]
+pub struct FolderLock {
+    path: PathBuf,
+    _file: std::fs::File,
+}
+
+/// Why a [`FolderLock`] was not taken.
+#[derive(Debug, thiserror::Error)]
+pub enum LockError {
+    /// A live process holds it.
+    #[error("{holder} holds {path}")]
+    Held {
+        /// The lock file.
+        path: PathBuf,
+        /// Who holds it: `pid P on HOST`, as the holder wrote it.
+        holder: String,
+    },
+    /// The lock file could not be opened or written.
+    #[error(transparent)]
+    Io(#[from] RunFolderError),
+}
+
+/// This host's name, as lock files record it.
+pub fn hostname() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown-host".to_string())
+}
+
+impl FolderLock {
+    /// Takes the lock file `path` (its folder must exist), or says who holds it.
+    pub fn acquire(path: &Path) -> Result<FolderLock, LockError> {
+        use std::os::unix::fs::MetadataExt;
+        let io = |e| LockError::Io(RunFolderError::io(path, e));
+        // A holder that unlinks the file while we open it leaves us a lock on a file no
+        // longer in the folder; try again on the new one.
+        for _ in 0..8 {
+            let mut file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(path)
+                .map_err(io)?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    let holder = std::fs::read_to_string(path).unwrap_or_default();
+                    let holder = match holder.trim() {
+                        "" => "another process".to_string(),
+                        h => h.to_string(),
+                    };
+                    return Err(LockError::Held {
+                        path: path.to_path_buf(),
+                        holder,
+                    });
+                }
+                Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+            }
+            let same = match (std::fs::metadata(path), file.metadata()) {
+                (Ok(a), Ok(b)) => a.ino() == b.ino() && a.dev() == b.dev(),
+                _ => false,
+            };
+            if !same {
+                continue;
+            }
+            file.set_len(0).map_err(io)?;
+            let me = format!("pid {} on {}", std::process::id(), hostname());
+            file.write_all(me.as_bytes()).map_err(io)?;
+            return Ok(FolderLock {
+                path: path.to_path_buf(),
+                _file: file,
+            });
+        }
+        Err(io(std::io::Error::other(
+            "the lock file kept being replaced",
+        )))
+    }
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        // Unlinked before the descriptor (and with it the lock) is released.
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 /// Reads `path` as text, `None` where it does not exist.

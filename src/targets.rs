@@ -386,7 +386,7 @@ impl TargetRule {
     /// Applies the rule to each row of a row-major `[batch, n_values]` buffer.
     pub fn apply_rows<F: Float>(&self, q_t: &[F], out: &mut [F]) -> Result<(), TargetError> {
         let m = self.n_values;
-        if q_t.len() % m != 0 || q_t.len() / m != out.len() {
+        if !q_t.len().is_multiple_of(m) || q_t.len() / m != out.len() {
             return Err(TargetError::RaggedBatch { len: q_t.len(), m });
         }
         for (row, o) in q_t.chunks_exact(m).zip(out.iter_mut()) {

@@ -373,18 +373,14 @@ fn bad_input_is_refused_with_a_message() {
     assert!(err.contains("use another --out"), "{err}");
 
     // A live lock: this test process holds it.
-    std::fs::write(
-        out.join("sweep.lock"),
-        format!(
-            "pid {} on {}",
-            std::process::id(),
-            std::fs::read_to_string("/proc/sys/kernel/hostname")
-                .unwrap()
-                .trim()
-        ),
-    )
-    .unwrap();
+    let held = opac::run_folder::FolderLock::acquire(&out.join("sweep.lock")).unwrap();
     let o = opac(&refs.iter().map(String::as_str).collect::<Vec<_>>(), &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("another sweep"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("pid {}", std::process::id())),
+        "{}",
+        stderr(&o)
+    );
+    drop(held);
 }

@@ -118,8 +118,27 @@ impl ReplayBuffer {
 
     /// Bytes the stored transitions need at full capacity.
     pub fn payload_bytes(&self) -> usize {
-        let (nq, nv) = self.phys_dims.unwrap_or((0, 0));
-        self.capacity * ((2 * self.obs_dim + self.act_dim + 1) * 4 + 2 + (nq + nv) * 8)
+        let bytes = Self::payload_for(self.capacity, self.obs_dim, self.act_dim, self.phys_dims);
+        usize::try_from(bytes).expect("an allocated buffer's size fits in usize")
+    }
+
+    /// Bytes a buffer of these sizes would need at full capacity, saturating (so that
+    /// it can be checked before it is allocated):
+    /// `capacity * ((2 obs + act + 1) * 4 + 2 + (nq + nv) * 8)`.
+    pub fn payload_for(
+        capacity: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        phys_dims: Option<(usize, usize)>,
+    ) -> u64 {
+        use crate::resources::{mul, sum};
+        let (nq, nv) = phys_dims.unwrap_or((0, 0));
+        let per = sum([
+            mul(sum([mul(2, obs_dim as u64), act_dim as u64, 1]), 4),
+            2,
+            mul(sum([nq as u64, nv as u64]), 8),
+        ]);
+        mul(capacity as u64, per)
     }
 
     /// Bytes held, headers included.

@@ -65,8 +65,47 @@ pub fn main() -> i32 {
     match result {
         Ok(()) => 0,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", message(&e));
             2
         }
+    }
+}
+
+/// The error and its causes joined by `: `, each cause left out where the text before it
+/// already says it (many errors spell their cause in their own message).
+fn message(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::message;
+
+    #[test]
+    fn a_cause_the_message_spells_is_said_once() {
+        let os = std::io::Error::new(std::io::ErrorKind::StorageFull, "No space left on device");
+        let e = anyhow::Error::new(crate::run_folder::RunFolderError::Io {
+            path: "run/checkpoint/state.safetensors".into(),
+            source: os,
+        })
+        .context("checkpointing");
+        let m = message(&e);
+        assert_eq!(
+            m,
+            "checkpointing: run/checkpoint/state.safetensors: No space left on device"
+        );
+        let plain = anyhow::anyhow!("outer").context("context");
+        assert_eq!(message(&plain), "context: outer");
     }
 }

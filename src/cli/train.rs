@@ -333,13 +333,16 @@ pub struct EvalArgs {
     /// Seed of the evaluation episodes [default: the run's seed].
     #[arg(long)]
     pub seed: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Runs `opac eval`: evaluates the run's saved policy and prints the returns.
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     let cfg = RunConfig::read(&args.run)?;
     set_threads(cfg.threads)?;
-    let (step, e) = evaluate_run(&args.run, args.episodes, args.seed)
+    let (step, e) = evaluate_run(&args.run, args.episodes, args.seed, !args.quiet)
         .map_err(flagged)
         .with_context(|| format!("evaluating {}", args.run.display()))?;
     println!(

@@ -221,6 +221,51 @@ impl Engine {
         })
     }
 
+    /// Bytes an engine of `spec` on these sizes would hold, estimated before it is
+    /// built (saturating, so that no spec overflows it): every network's parameters
+    /// with, for the trained ones, their gradients and Adam's two moments; the target
+    /// networks and TADD's `K` snapshots of each critic past the second; and the
+    /// activations of one batch through each network, forward and backward.
+    pub fn memory_estimate(spec: &Spec, obs_dim: usize, act_dim: usize) -> u64 {
+        use crate::resources::{mul, sum};
+        let layers = |sizes: &[usize]| {
+            sum(sizes
+                .windows(2)
+                .map(|w| sum([mul(w[0] as u64, w[1] as u64), w[1] as u64])))
+        };
+        let mut trunk = vec![obs_dim];
+        trunk.extend_from_slice(&spec.hidden);
+        let last = spec.hidden.last().copied().unwrap_or(0);
+        let heads = if spec.policy == PolicyKind::Gaussian {
+            2
+        } else {
+            1
+        };
+        let actor = sum([layers(&trunk), mul(heads, layers(&[last, act_dim]))]);
+        let mut q = vec![obs_dim + act_dim];
+        q.extend_from_slice(&spec.hidden);
+        q.push(1);
+        let critic = layers(&q);
+        let m = spec.critics as u64;
+        let snapshots = match spec.target_rule {
+            crate::targets::RuleKind::Tadd => mul(m.saturating_sub(2), spec.tadd_k as u64),
+            _ => 0,
+        };
+        // Trained: value, gradient, two moments. Targets and snapshots: value.
+        let floats = sum([
+            mul(actor, 4 + spec.target_actor as u64),
+            mul(critic, mul(m, 5)),
+            mul(critic, snapshots),
+        ]);
+        let width = sum(q.iter().map(|&w| w as u64));
+        // Forward and backward, through the critics, their targets and the actor.
+        let activations = mul(
+            mul(spec.batch_size as u64, width),
+            mul(sum([mul(2, m), 2]), 2),
+        );
+        mul(sum([floats, activations]), 4)
+    }
+
     /// The temperature `alpha = exp(log alpha)`.
     pub fn alpha(&self) -> f32 {
         self.log_alpha.exp()
@@ -458,7 +503,7 @@ impl Engine {
         };
 
         // 3. Every D-th update: actor, alpha, targets.
-        if update % self.spec.policy_delay as u64 == 0 {
+        if update.is_multiple_of(self.spec.policy_delay as u64) {
             let clock = Instant::now();
             let (actor_loss, log_pi_values) = self.actor_step(batch)?;
             times.actor += clock.elapsed();

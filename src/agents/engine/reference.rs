@@ -167,7 +167,7 @@ impl Engine {
         };
 
         // 3. Every D-th update: actor, alpha, targets.
-        if update % self.spec.policy_delay as u64 == 0 {
+        if update.is_multiple_of(self.spec.policy_delay as u64) {
             let obs = mat(&self.dev, batch.obs.clone(), n, od);
             let alpha = self.alpha();
             let (actions, log_pi) = if self.gaussian() {

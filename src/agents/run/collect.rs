@@ -196,6 +196,17 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> Result<EvalStats, EnvError> {
+    evaluate_with_progress(engine, env, episodes, seed, &mut || {})
+}
+
+/// [`evaluate`], calling `episode_done` after each episode (for a progress bar).
+pub fn evaluate_with_progress(
+    engine: &Engine,
+    env: &mut dyn Env,
+    episodes: usize,
+    seed: u64,
+    episode_done: &mut dyn FnMut(),
+) -> Result<EvalStats, EnvError> {
     let mut obs = vec![0.0; env.spec().obs_dim];
     let mut returns = Vec::with_capacity(episodes);
     for i in 0..episodes {
@@ -210,6 +221,7 @@ pub fn evaluate(
             }
         }
         returns.push(ret);
+        episode_done();
     }
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;

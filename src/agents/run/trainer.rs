@@ -12,7 +12,8 @@ use crate::agents::engine::{Engine, EngineError, Metrics, PhaseTimes};
 use crate::agents::replay::{Batch, ReplayBuffer};
 use crate::agents::run::checkpoint::{self, CheckpointError};
 use crate::agents::run::collect::{
-    evaluate, splitmix, Behaviour, CollectTimes, Collector, CollectorState, EvalStats,
+    evaluate, evaluate_with_progress, splitmix, Behaviour, CollectTimes, Collector, CollectorState,
+    EvalStats,
 };
 use crate::agents::spec::PolicyKind;
 use crate::envs::{Env, EnvError};
@@ -69,6 +70,19 @@ pub enum TrainError {
     /// The curve could not be drawn.
     #[error("plotting {0}")]
     Plot(#[from] crate::plot::PlotError),
+    /// The configuration needs more memory than the machine has.
+    #[error(transparent)]
+    TooLarge(#[from] crate::resources::TooLarge),
+    /// Another live trainer writes the run folder.
+    #[error(
+        "another trainer ({holder}) is writing this run ({path}); wait for it to end or stop it"
+    )]
+    Locked {
+        /// The lock file.
+        path: PathBuf,
+        /// Who holds it: `pid P on HOST`.
+        holder: String,
+    },
     /// The bias measurement was asked for without stored physics states.
     #[error("the bias measurement rolls out from stored physics states: it needs store_states")]
     BiasNeedsStates,
@@ -105,6 +119,66 @@ pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
     }
     crate::envs::make(&cfg.env)?;
     Ok(())
+}
+
+/// Refuses a configuration whose engine and replay buffer at capacity need more memory
+/// than the machine has ([`Engine::memory_estimate`], [`ReplayBuffer::payload_for`]).
+/// Without `with_replay`, the engine alone.
+fn check_memory(cfg: &RunConfig, env: &dyn Env, with_replay: bool) -> Result<(), TrainError> {
+    use crate::resources::human_bytes;
+    let spec = env.spec();
+    let engine = Engine::memory_estimate(&cfg.spec, spec.obs_dim, spec.act_dim);
+    if !with_replay {
+        let what = format!("the networks and optimisers of {}", cfg.env);
+        return Ok(crate::resources::check(&what, engine)?);
+    }
+    let capacity = replay_capacity(cfg);
+    let phys = cfg.store_states.then(|| phys_dims(env));
+    let replay = ReplayBuffer::payload_for(capacity, spec.obs_dim, spec.act_dim, phys);
+    let what = format!(
+        "this run (networks and optimisers {}, a replay buffer of {capacity} transitions {})",
+        human_bytes(engine),
+        human_bytes(replay)
+    );
+    crate::resources::check(&what, crate::resources::sum([engine, replay]))?;
+    Ok(())
+}
+
+/// Transitions the run's buffer holds: the spec's size, or the run's length if smaller.
+fn replay_capacity(cfg: &RunConfig) -> usize {
+    cfg.spec.buffer_size.min(cfg.steps.max(1))
+}
+
+/// `(nq, nv)` of the task's physics state.
+fn phys_dims(env: &dyn Env) -> (usize, usize) {
+    let s = env.state();
+    (s.qpos.len(), s.qvel.len())
+}
+
+/// Takes the run folder's [`run_folder::LOCK`], or says which trainer holds it.
+fn lock(out: &Path) -> Result<run_folder::FolderLock, TrainError> {
+    match run_folder::FolderLock::acquire(&out.join(run_folder::LOCK)) {
+        Ok(lock) => Ok(lock),
+        Err(run_folder::LockError::Held { path, holder }) => {
+            Err(TrainError::Locked { path, holder })
+        }
+        Err(run_folder::LockError::Io(e)) => Err(e.into()),
+    }
+}
+
+/// The engine of `cfg` on its task, checked against the machine's memory first (with
+/// the replay buffer's, when `with_replay`).
+fn build_engine(cfg: &RunConfig, env: &dyn Env, with_replay: bool) -> Result<Engine, TrainError> {
+    check_memory(cfg, env, with_replay)?;
+    let spec = env.spec();
+    Engine::new(
+        cfg.spec.clone(),
+        spec.obs_dim,
+        &spec.act_low,
+        &spec.act_high,
+        cfg.seed,
+    )
+    .map_err(|e| TrainError::Engine { step: 0, source: e })
 }
 
 /// The `config.json` path of a [`crate::run_folder::BiasConfig`] field.
@@ -198,6 +272,8 @@ pub struct StepTimes {
 /// One run: engine, replay buffer, environments and bookkeeping.
 pub struct Trainer {
     cfg: RunConfig,
+    /// Held while the trainer writes its folder (none in memory).
+    _lock: Option<run_folder::FolderLock>,
     out: PathBuf,
     engine: Engine,
     replay: ReplayBuffer,
@@ -217,29 +293,23 @@ impl Trainer {
     /// written. [`Trainer::create`] and [`Trainer::resume`] give it a folder; `opac
     /// bench` times its [`Trainer::train_step`] as it is.
     pub fn in_memory(cfg: RunConfig) -> Result<Trainer, TrainError> {
-        Trainer::build(cfg, Path::new(""))
+        Trainer::build(cfg, Path::new(""), None)
     }
 
-    fn build(cfg: RunConfig, out: &Path) -> Result<Trainer, TrainError> {
+    fn build(
+        cfg: RunConfig,
+        out: &Path,
+        lock: Option<run_folder::FolderLock>,
+    ) -> Result<Trainer, TrainError> {
         check_config(&cfg)?;
         let env = crate::envs::make(&cfg.env)?;
         let eval_env = crate::envs::make(&cfg.env)?;
-        let spec = env.spec().clone();
-        let engine = Engine::new(
-            cfg.spec.clone(),
-            spec.obs_dim,
-            &spec.act_low,
-            &spec.act_high,
-            cfg.seed,
-        )
-        .map_err(|e| TrainError::Engine { step: 0, source: e })?;
-        let phys = cfg.store_states.then(|| {
-            let s = env.state();
-            (s.qpos.len(), s.qvel.len())
-        });
-        let capacity = cfg.spec.buffer_size.min(cfg.steps.max(1));
-        let replay = ReplayBuffer::new(capacity, spec.obs_dim, spec.act_dim, phys);
+        let engine = build_engine(&cfg, env.as_ref(), true)?;
+        let phys = cfg.store_states.then(|| phys_dims(env.as_ref()));
+        let spec = env.spec();
+        let replay = ReplayBuffer::new(replay_capacity(&cfg), spec.obs_dim, spec.act_dim, phys);
         Ok(Trainer {
+            _lock: lock,
             out: out.to_path_buf(),
             engine,
             replay,
@@ -257,20 +327,22 @@ impl Trainer {
     }
 
     /// Starts a new run in `out`. An existing run there is refused unless `force`, which
-    /// removes the run's files (only those) first.
+    /// removes the run's files (only those) first. The folder's lock is taken first and
+    /// held for the trainer's life, so a live run is never replaced or joined.
     pub fn create(cfg: RunConfig, out: &Path, force: bool) -> Result<Trainer, TrainError> {
         check_config(&cfg)?;
+        std::fs::create_dir_all(out).map_err(|source| RunFolderError::Io {
+            path: out.to_path_buf(),
+            source,
+        })?;
+        let lock = lock(out)?;
         if run_folder::holds_run(out) {
             if !force {
                 return Err(TrainError::RunExists(out.to_path_buf()));
             }
             run_folder::remove_run(out)?;
         }
-        let t = Trainer::build(cfg, out)?;
-        std::fs::create_dir_all(out).map_err(|source| RunFolderError::Io {
-            path: out.to_path_buf(),
-            source,
-        })?;
+        let t = Trainer::build(cfg, out, Some(lock))?;
         t.cfg.write(out)?;
         run_folder::start_log::<EvalRow>(out)?;
         run_folder::start_log::<TrainRow>(out)?;
@@ -285,7 +357,8 @@ impl Trainer {
     /// it, so that going on reproduces an uninterrupted run.
     pub fn resume(out: &Path) -> Result<Trainer, TrainError> {
         let cfg = RunConfig::read(out)?;
-        let mut t = Trainer::build(cfg, out)?;
+        let lock = lock(out)?;
+        let mut t = Trainer::build(cfg, out, Some(lock))?;
         let ck = out.join(run_folder::CHECKPOINT);
         let (step, run) = checkpoint::load(&ck, &mut t.engine, &mut t.replay)?;
         let state: LoopState =
@@ -425,36 +498,22 @@ impl Trainer {
     /// the last evaluation.
     pub fn run(&mut self, opts: &RunOptions) -> Result<Option<EvalStats>, TrainError> {
         let total = self.cfg.steps;
-        let bar = opts.progress.then(|| {
-            let b = indicatif::ProgressBar::new(total as u64);
-            b.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:30} {pos}/{len} steps  {rate}  ETA {eta}  {msg}",
-                )
-                .expect("valid template")
-                // indicatif's own {per_sec} prints four decimals (149.6841/s).
-                .with_key(
-                    "rate",
-                    |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
-                        let _ = write!(w, "{:.1} steps/s", state.per_sec());
-                    },
-                ),
-            );
+        let bar = progress_bar(opts.progress, total as u64, "steps");
+        if let Some(b) = &bar {
             b.set_position(self.step as u64);
             b.reset_eta();
-            b
-        });
+        }
         let soft = self.cfg.spec.entropy && self.cfg.spec.policy == PolicyKind::Gaussian;
         while self.step < total {
             self.train_step()?;
             let step = self.step;
-            if step % self.cfg.log_every == 0 {
+            if step.is_multiple_of(self.cfg.log_every) {
                 if self.window.updates > 0 {
                     run_folder::append_rows(&self.out, &[self.window.row(step, soft)])?;
                 }
                 self.window = Window::default();
             }
-            if step % self.cfg.eval_every == 0 || step == total {
+            if step.is_multiple_of(self.cfg.eval_every) || step == total {
                 let e = evaluate(
                     &self.engine,
                     self.eval_env.as_mut(),
@@ -475,7 +534,7 @@ impl Trainer {
             if opts.stop_after == Some(step) {
                 return Ok(self.last_eval);
             }
-            if step % self.cfg.checkpoint_every == 0 && step != total {
+            if step.is_multiple_of(self.cfg.checkpoint_every) && step != total {
                 self.checkpoint()?;
             }
         }
@@ -504,7 +563,7 @@ impl Trainer {
         let Some(b) = &self.cfg.bias else {
             return Ok(());
         };
-        if self.step % b.every != 0 {
+        if !self.step.is_multiple_of(b.every) {
             return Ok(());
         }
         let rows = crate::agents::measure::q_bias::measure(
@@ -518,6 +577,31 @@ impl Trainer {
         run_folder::append_rows(&self.out, &rows)?;
         Ok(())
     }
+}
+
+/// A bar on stderr counting `total` `unit`s with their rate and the time left, when
+/// `enabled`; indicatif draws nothing where stderr is not a terminal.
+pub(crate) fn progress_bar(
+    enabled: bool,
+    total: u64,
+    unit: &'static str,
+) -> Option<indicatif::ProgressBar> {
+    enabled.then(|| {
+        let b = indicatif::ProgressBar::new(total);
+        let template = format!("{{bar:30}} {{pos}}/{{len}} {unit}  {{rate}}  ETA {{eta}}  {{msg}}");
+        b.set_style(
+            indicatif::ProgressStyle::with_template(&template)
+                .expect("valid template")
+                // indicatif's own {per_sec} prints four decimals (149.6841/s).
+                .with_key(
+                    "rate",
+                    move |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                        let _ = write!(w, "{:.1} {unit}/s", state.per_sec());
+                    },
+                ),
+        );
+        b
+    })
 }
 
 /// `curve.png` of a run folder: the evaluation mean against steps, shaded +- one std.
@@ -546,24 +630,34 @@ fn plot_curve(out: &Path, title: &str) -> Result<(), TrainError> {
     Ok(())
 }
 
-/// Loads the policy of a saved run (its last checkpoint) and evaluates it over
-/// `episodes` episodes seeded from `seed` (the run's own seed by default).
+/// Loads the policy of a saved run (its last checkpoint's networks, not its replay
+/// buffer) and evaluates it over `episodes` episodes seeded from `seed` (the run's own
+/// seed by default), with a progress bar on stderr when `progress` and stderr is a
+/// terminal.
 pub fn evaluate_run(
     dir: &Path,
     episodes: usize,
     seed: Option<u64>,
+    progress: bool,
 ) -> Result<(usize, EvalStats), TrainError> {
     if episodes == 0 {
         return Err(TrainError::Zero { what: "episodes" });
     }
     let cfg = RunConfig::read(dir)?;
     let seed = seed.unwrap_or(cfg.seed);
-    let mut t = Trainer::build(cfg, dir)?;
-    let (step, _) = checkpoint::load(
-        &dir.join(run_folder::CHECKPOINT),
-        &mut t.engine,
-        &mut t.replay,
-    )?;
-    let stats = evaluate(&t.engine, t.eval_env.as_mut(), episodes, seed)?;
+    check_config(&cfg)?;
+    let mut env = crate::envs::make(&cfg.env)?;
+    // The networks alone: evaluating needs no replay buffer.
+    let mut engine = build_engine(&cfg, env.as_ref(), false)?;
+    let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
+    let bar = progress_bar(progress, episodes as u64, "episodes");
+    let stats = evaluate_with_progress(&engine, env.as_mut(), episodes, seed, &mut || {
+        if let Some(b) = &bar {
+            b.inc(1)
+        }
+    })?;
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
     Ok((step, stats))
 }

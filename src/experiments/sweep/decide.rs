@@ -58,8 +58,8 @@ pub enum SweepError {
     Unusable(Vec<String>),
     /// Another live sweep holds the folder's lock.
     #[error(
-        "another sweep ({holder}) holds {path}; if no sweep is running on this folder, \
-         remove the file"
+        "another sweep ({holder}) holds {path}; wait for it to end, or stop it (a stopped \
+         sweep's lock is taken over)"
     )]
     Locked {
         /// The lock file.

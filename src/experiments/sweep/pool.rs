@@ -41,61 +41,22 @@ impl Trainer {
 }
 
 /// Holds `out/sweep.lock` while a local sweep runs, so that two sweeps never drive one
-/// run folder at once. A lock left by a dead process on this host is taken over.
+/// run folder at once: a [`run_folder::FolderLock`], which a killed sweep releases.
 #[derive(Debug)]
 pub struct SweepLock {
-    path: PathBuf,
-}
-
-fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_else(|_| "unknown-host".to_string())
+    _lock: run_folder::FolderLock,
 }
 
 impl SweepLock {
     /// Takes `out/sweep.lock`, or says who holds it; released when dropped.
     pub fn acquire(out: &Path) -> Result<SweepLock, SweepError> {
-        let path = out.join(LOCK);
-        let me = format!("pid {} on {}", std::process::id(), hostname());
-        for _ in 0..2 {
-            match OpenOptions::new().write(true).create_new(true).open(&path) {
-                Ok(mut file) => {
-                    file.write_all(me.as_bytes()).map_err(io_err(&path))?;
-                    return Ok(SweepLock { path });
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let holder = std::fs::read_to_string(&path).unwrap_or_default();
-                    if !lock_is_stale(&holder) {
-                        return Err(SweepError::Locked { path, holder });
-                    }
-                    // The holder died without cleaning up; take the lock over.
-                    let _ = std::fs::remove_file(&path);
-                }
-                Err(e) => return Err(SweepError::Io { path, source: e }),
+        match run_folder::FolderLock::acquire(&out.join(LOCK)) {
+            Ok(lock) => Ok(SweepLock { _lock: lock }),
+            Err(run_folder::LockError::Held { path, holder }) => {
+                Err(SweepError::Locked { path, holder })
             }
+            Err(run_folder::LockError::Io(e)) => Err(e.into()),
         }
-        Err(SweepError::Locked {
-            holder: std::fs::read_to_string(&path).unwrap_or_default(),
-            path,
-        })
-    }
-}
-
-/// A lock is stale when it names a process on this host that no longer exists.
-fn lock_is_stale(holder: &str) -> bool {
-    let mut words = holder.split_whitespace();
-    let (Some("pid"), Some(pid), Some("on"), Some(host)) =
-        (words.next(), words.next(), words.next(), words.next())
-    else {
-        return false;
-    };
-    host == hostname() && pid.parse::<u32>().is_ok() && !Path::new("/proc").join(pid).exists()
-}
-
-impl Drop for SweepLock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.path);
     }
 }
 
