@@ -728,7 +728,13 @@ pub fn truncate_log(dir: &Path, file: &str, step: u64) -> Result<(), RunFolderEr
     let path = dir.join(file);
     let text = std::fs::read_to_string(&path).map_err(|e| RunFolderError::io(&path, e))?;
     let mut out = String::new();
-    for (i, line) in text.lines().enumerate() {
+    // A line without its newline is a row cut short by a kill or a full disk: its first
+    // field may be a cut step ("20" of "200,..."), so it is dropped whatever it says.
+    for (i, line) in text.split_inclusive('\n').enumerate() {
+        let Some(line) = line.strip_suffix('\n') else {
+            continue;
+        };
+        let line = line.strip_suffix('\r').unwrap_or(line);
         let keep = i == 0
             || line
                 .split(',')
@@ -982,6 +988,18 @@ mod tests {
         assert_eq!(back[1].csv(), rows[1].csv());
         truncate_log(&dir, TRAIN, 1500).unwrap();
         assert_eq!(read_log::<TrainRow>(&dir).unwrap().len(), 1);
+        // A row cut short inside its step ("20" of "2000,...") is dropped, not kept as
+        // step 20.
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(dir.join(TRAIN))
+            .unwrap();
+        f.write_all(b"20").unwrap();
+        truncate_log(&dir, TRAIN, 1500).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(dir.join(TRAIN)).unwrap(),
+            "step,critic_loss,actor_loss,alpha,mean_q,entropy\n1000,0.5,NaN,0.25,-3,1.5\n"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

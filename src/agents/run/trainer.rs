@@ -100,8 +100,8 @@ impl TrainError {
     }
 }
 
-/// Checks a run's configuration: the spec, every count, the bias measurement's settings
-/// and the task's name.
+/// Checks a run's configuration: the spec, every count, the bias measurement's settings,
+/// the task's name, and the memory its engine and full replay buffer need.
 pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
     cfg.spec.check()?;
     if let Some((what, _)) = cfg.counts().into_iter().find(|(_, v)| *v == 0) {
@@ -117,8 +117,8 @@ pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
             return Err(TrainError::BiasNeedsStates);
         }
     }
-    crate::envs::make(&cfg.env)?;
-    Ok(())
+    let env = crate::envs::make(&cfg.env)?;
+    check_memory(cfg, env.as_ref(), true)
 }
 
 /// Refuses a configuration whose engine and replay buffer at capacity need more memory
@@ -166,10 +166,8 @@ fn lock(out: &Path) -> Result<run_folder::FolderLock, TrainError> {
     }
 }
 
-/// The engine of `cfg` on its task, checked against the machine's memory first (with
-/// the replay buffer's, when `with_replay`).
-fn build_engine(cfg: &RunConfig, env: &dyn Env, with_replay: bool) -> Result<Engine, TrainError> {
-    check_memory(cfg, env, with_replay)?;
+/// The engine of `cfg` on its task (whose memory [`check_memory`] has checked).
+fn build_engine(cfg: &RunConfig, env: &dyn Env) -> Result<Engine, TrainError> {
     let spec = env.spec();
     Engine::new(
         cfg.spec.clone(),
@@ -304,7 +302,7 @@ impl Trainer {
         check_config(&cfg)?;
         let env = crate::envs::make(&cfg.env)?;
         let eval_env = crate::envs::make(&cfg.env)?;
-        let engine = build_engine(&cfg, env.as_ref(), true)?;
+        let engine = build_engine(&cfg, env.as_ref())?;
         let phys = cfg.store_states.then(|| phys_dims(env.as_ref()));
         let spec = env.spec();
         let replay = ReplayBuffer::new(replay_capacity(&cfg), spec.obs_dim, spec.act_dim, phys);
@@ -645,10 +643,10 @@ pub fn evaluate_run(
     }
     let cfg = RunConfig::read(dir)?;
     let seed = seed.unwrap_or(cfg.seed);
-    check_config(&cfg)?;
     let mut env = crate::envs::make(&cfg.env)?;
     // The networks alone: evaluating needs no replay buffer.
-    let mut engine = build_engine(&cfg, env.as_ref(), false)?;
+    check_memory(&cfg, env.as_ref(), false)?;
+    let mut engine = build_engine(&cfg, env.as_ref())?;
     let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
     let bar = progress_bar(progress, episodes as u64, "episodes");
     let stats = evaluate_with_progress(&engine, env.as_mut(), episodes, seed, &mut || {
