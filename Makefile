@@ -1,7 +1,7 @@
 # The two commands of the README, and the set-up both run first.
 #   make run    the main job
-#   make test   formatting, lints, the whole test suite (with the default features, with
-#               none, with `deep` alone and with `mujoco` alone), and the real-Slurm sweep test
+#   make test   formatting, lints (each feature set), the whole test suite, each layer's unit
+#               tests alone, and the real-Slurm sweep test
 #               (scripts/slurm-test.sh installs slurm-wlm and munge with apt where missing,
 #               runs a one-node cluster on localhost, and prints SKIP where it cannot)
 # `make setup` fetches MuJoCo 3.17.0 and the Gymnasium 1.4.0 task models into ./vendor
@@ -32,14 +32,19 @@ run: setup
 	  $(CARGO) run --release -- train $(TRAIN_FLAGS) --out $(RUN); \
 	fi
 
-# The layers alone too: no features (targets, theory, tabular, plots), `deep` alone and
-# `mujoco` alone (see the README's "Layout"); `cli` alone is the default set.
+# Every test runs once, with the default features (the whole crate). The layers alone
+# (no features: targets, theory, tabular, plots; `deep` alone; `mujoco` alone; see the
+# README's "Layout") are linted with all their targets and run their own unit tests, where
+# the code that differs by feature lives; running the integration tests again per layer
+# would run the same code a second time, at minutes a layer.
 test: setup
 	$(CARGO) fmt --check
 	$(CARGO) clippy --all-targets -- -D warnings
 	$(CARGO) clippy --all-targets --no-default-features -- -D warnings
+	$(CARGO) clippy --all-targets --no-default-features --features deep -- -D warnings
+	$(CARGO) clippy --all-targets --no-default-features --features mujoco -- -D warnings
 	$(CARGO) test
-	$(CARGO) test --no-default-features
-	$(CARGO) test --no-default-features --features deep
-	$(CARGO) test --no-default-features --features mujoco
+	$(CARGO) test --no-default-features --lib
+	$(CARGO) test --no-default-features --features deep --lib
+	$(CARGO) test --no-default-features --features mujoco --lib
 	scripts/slurm-test.sh

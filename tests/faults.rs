@@ -309,20 +309,34 @@ fn one_trainer_per_run_folder_and_a_killed_ones_lock_is_taken_over() {
     );
 }
 
+/// Sets `flag` to `value` in `args`, in place where it is there already.
+fn set(args: &mut Vec<String>, flag: &str, value: &str) {
+    match args.iter().position(|a| a == flag) {
+        Some(i) => args[i + 1] = value.to_string(),
+        None => args.extend([flag.to_string(), value.to_string()]),
+    }
+}
+
 #[test]
 fn a_configuration_larger_than_the_machine_is_refused_up_front() {
     let s = Scratch::new("faults-memory");
     let dir = s.path().join("run");
     for (what, flags) in [
-        ("networks", ["--hidden", "100000000,100000000"]),
-        ("replay", ["--buffer-size", "100000000000"]),
+        ("networks", &["--hidden", "100000000,100000000"][..]),
+        ("replay", &["--buffer-size", "100000000000"]),
+        ("evaluation", &["--eval-episodes", "100000000000000"]),
+        (
+            "bias",
+            &["--bias-every", "100", "--bias-states", "1000000000000"],
+        ),
     ] {
         let mut args = vec!["train".to_string()];
         args.extend(train_flags());
-        args.extend(flags.map(String::from));
+        for pair in flags.chunks(2) {
+            set(&mut args, pair[0], pair[1]);
+        }
         if what == "replay" {
-            let i = args.iter().position(|a| a == "--steps").unwrap();
-            args[i + 1] = "100000000000".into();
+            set(&mut args, "--steps", "100000000000");
         }
         args.extend(["--out".into(), dir.to_str().unwrap().into()]);
         let o = opac(&args, &[]);
@@ -338,6 +352,17 @@ fn a_configuration_larger_than_the_machine_is_refused_up_front() {
         );
         assert!(!dir.exists(), "{what}: wrote {}", dir.display());
     }
+    let mut args = vec!["train".to_string()];
+    args.extend(train_flags());
+    set(&mut args, "--threads", "100000");
+    args.extend(["--out".into(), dir.to_str().unwrap().into()]);
+    let o = opac(&args, &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--threads must be at most 1024"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 /// Mounts a tmpfs of `kib` KiB at `at`; `Err` says why it could not.
@@ -380,11 +405,7 @@ fn a_disk_that_fills_during_a_checkpoint_keeps_the_previous_one() {
     // The networks dominate the checkpoint: a disk of 1.5 checkpoints holds the first
     // one and the logs, not the second beside it.
     let mut flags = train_flags();
-    let i = flags
-        .iter()
-        .position(|a| a == "--checkpoint-every")
-        .unwrap();
-    flags[i + 1] = "400".into();
+    set(&mut flags, "--checkpoint-every", "400");
 
     let clean = s.path().join("clean");
     let mut args = vec!["train".to_string()];

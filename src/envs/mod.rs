@@ -105,3 +105,29 @@ fn make_mujoco(name: &str) -> Result<Box<dyn Env>, EnvError> {
         feature: "mujoco",
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_task_is_made_or_refused_by_name() {
+        assert_eq!(make("PointReach-v0").unwrap().spec().act_dim, 2);
+        assert!(matches!(
+            make("Pong-v0").err(),
+            Some(EnvError::UnknownTask { .. })
+        ));
+    }
+
+    /// Without the `mujoco` feature the MuJoCo tasks are known but not built.
+    #[cfg(not(feature = "mujoco"))]
+    #[test]
+    fn mujoco_tasks_need_their_feature() {
+        match make("Hopper-v5").err() {
+            Some(EnvError::NotBuilt { name, feature }) => {
+                assert_eq!((name.as_str(), feature), ("Hopper-v5", "mujoco"))
+            }
+            other => panic!("expected NotBuilt, got {other:?}"),
+        }
+    }
+}

@@ -197,6 +197,32 @@ impl Engine {
     }
 }
 
+/// Memory one environment instance is taken to hold in [`memory_estimate`]: a MuJoCo
+/// model and its data (Humanoid-v5's are under 2 MiB).
+const ENV_BYTES: u64 = 2 << 20;
+
+/// Bytes one measurement of `cfg` would hold, estimated before it runs (saturating):
+/// the drawn states with their actions, the critics' forward pass over all of them at
+/// once, the rows, and `episodes` environment instances.
+pub fn memory_estimate(
+    cfg: &BiasConfig,
+    spec: &crate::agents::spec::Spec,
+    obs_dim: usize,
+    act_dim: usize,
+) -> u64 {
+    use crate::resources::{mul, sum};
+    let hidden = sum(spec.hidden.iter().map(|&h| h as u64));
+    let per_state = sum([
+        (obs_dim + act_dim) as u64,
+        mul(spec.critics as u64, mul(hidden, 2)),
+        64,
+    ]);
+    sum([
+        mul(mul(cfg.states as u64, per_state), 4),
+        mul(cfg.episodes as u64, ENV_BYTES),
+    ])
+}
+
 /// One measurement at `step`: `cfg.states` transitions drawn from `replay` (which must
 /// store physics states), each rolled out `cfg.episodes` times in fresh instances of
 /// task `env_name`.

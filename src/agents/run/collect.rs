@@ -199,6 +199,11 @@ pub fn evaluate(
     evaluate_with_progress(engine, env, episodes, seed, &mut || {})
 }
 
+/// Bytes [`evaluate`] holds for `episodes` episodes: their returns.
+pub fn evaluate_memory(episodes: usize) -> u64 {
+    crate::resources::mul(episodes as u64, 8)
+}
+
 /// [`evaluate`], calling `episode_done` after each episode (for a progress bar).
 pub fn evaluate_with_progress(
     engine: &Engine,

@@ -70,6 +70,9 @@ pub enum TrainError {
     /// The curve could not be drawn.
     #[error("plotting {0}")]
     Plot(#[from] crate::plot::PlotError),
+    /// More threads than [`MAX_THREADS`].
+    #[error("threads must be at most {MAX_THREADS}, got {0}")]
+    TooManyThreads(usize),
     /// The configuration needs more memory than the machine has.
     #[error(transparent)]
     TooLarge(#[from] crate::resources::TooLarge),
@@ -94,11 +97,16 @@ impl TrainError {
     pub fn field(&self) -> Option<&'static str> {
         match self {
             TrainError::Zero { what } => Some(what),
+            TrainError::TooManyThreads(_) => Some("threads"),
             TrainError::Spec(s) => s.field(),
             _ => None,
         }
     }
 }
+
+/// The most threads a run may ask for: far more than the products can use, few enough
+/// that starting them cannot exhaust the machine.
+pub const MAX_THREADS: usize = 1024;
 
 /// Checks a run's configuration: the spec, every count, the bias measurement's settings,
 /// the task's name, and the memory its engine and full replay buffer need.
@@ -106,6 +114,9 @@ pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
     cfg.spec.check()?;
     if let Some((what, _)) = cfg.counts().into_iter().find(|(_, v)| *v == 0) {
         return Err(TrainError::Zero { what });
+    }
+    if cfg.threads > MAX_THREADS {
+        return Err(TrainError::TooManyThreads(cfg.threads));
     }
     if let Some(b) = &cfg.bias {
         if let Some(field) = b.zero_field() {
@@ -118,29 +129,47 @@ pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
         }
     }
     let env = crate::envs::make(&cfg.env)?;
-    check_memory(cfg, env.as_ref(), true)
+    check_memory(cfg, env.as_ref(), true, cfg.eval_episodes)
 }
 
 /// Refuses a configuration whose engine and replay buffer at capacity need more memory
 /// than the machine has ([`Engine::memory_estimate`], [`ReplayBuffer::payload_for`]).
-/// Without `with_replay`, the engine alone.
-fn check_memory(cfg: &RunConfig, env: &dyn Env, with_replay: bool) -> Result<(), TrainError> {
+/// Without `with_replay`, the engine and `eval_episodes` evaluation episodes alone.
+fn check_memory(
+    cfg: &RunConfig,
+    env: &dyn Env,
+    with_replay: bool,
+    eval_episodes: usize,
+) -> Result<(), TrainError> {
     use crate::resources::human_bytes;
     let spec = env.spec();
-    let engine = Engine::memory_estimate(&cfg.spec, spec.obs_dim, spec.act_dim);
+    let engine = crate::resources::sum([
+        Engine::memory_estimate(&cfg.spec, spec.obs_dim, spec.act_dim),
+        crate::agents::run::collect::evaluate_memory(eval_episodes),
+    ]);
     if !with_replay {
-        let what = format!("the networks and optimisers of {}", cfg.env);
+        let what = format!(
+            "evaluating {eval_episodes} episodes with the networks of {}",
+            cfg.env
+        );
         return Ok(crate::resources::check(&what, engine)?);
     }
     let capacity = replay_capacity(cfg);
     let phys = cfg.store_states.then(|| phys_dims(env));
     let replay = ReplayBuffer::payload_for(capacity, spec.obs_dim, spec.act_dim, phys);
-    let what = format!(
-        "this run (networks and optimisers {}, a replay buffer of {capacity} transitions {})",
+    let bias = cfg.bias.as_ref().map_or(0, |b| {
+        crate::agents::measure::q_bias::memory_estimate(b, &cfg.spec, spec.obs_dim, spec.act_dim)
+    });
+    let mut what = format!(
+        "this run (networks and optimisers {}, a replay buffer of {capacity} transitions {}",
         human_bytes(engine),
         human_bytes(replay)
     );
-    crate::resources::check(&what, crate::resources::sum([engine, replay]))?;
+    if bias > 0 {
+        what += &format!(", the bias measurement {}", human_bytes(bias));
+    }
+    what += ")";
+    crate::resources::check(&what, crate::resources::sum([engine, replay, bias]))?;
     Ok(())
 }
 
@@ -645,7 +674,7 @@ pub fn evaluate_run(
     let seed = seed.unwrap_or(cfg.seed);
     let mut env = crate::envs::make(&cfg.env)?;
     // The networks alone: evaluating needs no replay buffer.
-    check_memory(&cfg, env.as_ref(), false)?;
+    check_memory(&cfg, env.as_ref(), false, episodes)?;
     let mut engine = build_engine(&cfg, env.as_ref())?;
     let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
     let bar = progress_bar(progress, episodes as u64, "episodes");
