@@ -10,7 +10,8 @@
 //!     them;
 //!   - [`tabular`]: finite MDPs with exact `Q*` and the tabular learners (Theorem 1);
 //!   - [`plot`]: the figures; [`alloc_count`]: a counting global allocator;
-//!     [`resources`]: memory estimates checked before allocating.
+//!     [`resources`]: memory estimates checked before allocating; [`progress`]: the
+//!     hook long loops report their progress through.
 //! - feature `deep` or `mujoco`: [`envs`], Gymnasium-shaped environments (the toy task;
 //!   with `mujoco`, the six MuJoCo v5 tasks).
 //! - feature `deep`:
@@ -39,6 +40,7 @@ pub mod envs;
 pub mod experiments;
 pub mod montecarlo;
 pub mod plot;
+pub mod progress;
 pub mod resources;
 #[cfg(feature = "deep")]
 pub mod run_folder;

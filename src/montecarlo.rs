@@ -5,10 +5,13 @@
 //! interval `mean +- z s / sqrt(n)`. Draws are made in blocks into an ndarray buffer of
 //! `[rows, M]` values, the statistic is evaluated row by row, and the sums are kept in
 //! compensated (Kahan-Babuska) form so that a million samples lose no precision.
+//! Memory is one block ([`block_bytes`]), however many samples are drawn; the
+//! `_with_progress` variants report the draws to a [`Progress`] hook.
 //!
 //! The same `seed` gives the same numbers on every machine: the generator is ChaCha8
 //! (`rand_chacha`), whose stream is specified, and the block size is fixed.
 
+use crate::progress::{Progress, Silent};
 use ndarray::{Array2, ArrayViewMut1};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -119,12 +122,24 @@ impl Accumulator {
 /// `fill_row` (which draws from the generator) and `g` maps a row to one number.
 ///
 /// `samples` rows are drawn, in blocks of [`BLOCK_ROWS`], from `ChaCha8Rng::seed_from_u64(seed)`.
-pub fn estimate_rows<Fill, G>(
+pub fn estimate_rows<Fill, G>(samples: usize, seed: u64, m: usize, fill_row: Fill, g: G) -> Estimate
+where
+    Fill: FnMut(&mut ChaCha8Rng, ArrayViewMut1<f64>),
+    G: FnMut(&[f64]) -> f64,
+{
+    estimate_rows_with_progress(samples, seed, m, fill_row, g, &Silent)
+}
+
+/// [`estimate_rows`], advancing `progress` by the rows of each block as it is done (it
+/// does not call `set_total`: the caller knows the whole computation's size). Memory
+/// is one block, `min(samples, BLOCK_ROWS) x m` values, whatever `samples` is.
+pub fn estimate_rows_with_progress<Fill, G>(
     samples: usize,
     seed: u64,
     m: usize,
     mut fill_row: Fill,
     mut g: G,
+    progress: &dyn Progress,
 ) -> Estimate
 where
     Fill: FnMut(&mut ChaCha8Rng, ArrayViewMut1<f64>),
@@ -148,21 +163,49 @@ where
             acc.push(g(row));
         }
         left -= rows;
+        progress.advance(rows as u64);
     }
     acc.finish()
 }
 
+/// The bytes [`estimate_rows`] allocates: one block of `min(samples, BLOCK_ROWS)` rows
+/// of `m` values (saturating).
+pub fn block_bytes(samples: usize, m: usize) -> u64 {
+    let rows = BLOCK_ROWS.min(samples) as u64;
+    crate::resources::mul(crate::resources::mul(rows, m as u64), 8)
+}
+
 /// Estimates `E[g(X)]` for a statistic of one draw from the generator (for quantities
 /// that are not a function of a fixed-width row, such as a policy sample and its noise).
-pub fn estimate<G>(samples: usize, seed: u64, mut g: G) -> Estimate
+pub fn estimate<G>(samples: usize, seed: u64, g: G) -> Estimate
+where
+    G: FnMut(&mut ChaCha8Rng) -> f64,
+{
+    estimate_with_progress(samples, seed, g, &Silent)
+}
+
+/// [`estimate`], advancing `progress` every [`BLOCK_ROWS`] draws (without `set_total`,
+/// as [`estimate_rows_with_progress`]). It allocates nothing.
+pub fn estimate_with_progress<G>(
+    samples: usize,
+    seed: u64,
+    mut g: G,
+    progress: &dyn Progress,
+) -> Estimate
 where
     G: FnMut(&mut ChaCha8Rng) -> f64,
 {
     assert!(samples > 0, "estimate needs samples > 0");
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut acc = Accumulator::default();
-    for _ in 0..samples {
-        acc.push(g(&mut rng));
+    let mut left = samples;
+    while left > 0 {
+        let n = left.min(BLOCK_ROWS);
+        for _ in 0..n {
+            acc.push(g(&mut rng));
+        }
+        left -= n;
+        progress.advance(n as u64);
     }
     acc.finish()
 }
@@ -214,6 +257,26 @@ mod tests {
         );
         assert!(e.ci95.0 < e.mean && e.mean < e.ci95.1);
         assert!((z_for_level(0.95) - 1.959964).abs() < 1e-6);
+    }
+
+    // The advances sum to the draws, in steps of at most a block, and the numbers are
+    // those of the functions without progress.
+    #[test]
+    fn progress_advances_by_the_draws() {
+        use crate::progress::testing::Recorder;
+        let n = 2 * BLOCK_ROWS + 5;
+        let rec = Recorder::default();
+        rec.set_total(2 * n as u64);
+        let f = |rng: &mut ChaCha8Rng, mut row: ArrayViewMut1<f64>| {
+            fill_uniform(rng, row.as_slice_mut().unwrap(), 1.0)
+        };
+        let a = estimate_rows_with_progress(n, 7, 3, f, |r| r[0], &rec);
+        let b = estimate_with_progress(n, 7, |rng| rng.gen::<f64>(), &rec);
+        assert_eq!(a, estimate_rows(n, 7, 3, f, |r| r[0]));
+        assert_eq!(b, estimate(n, 7, |rng| rng.gen::<f64>()));
+        assert_eq!(rec.counts(), vec![(2 * n as u64, 2 * n as u64, 6)]);
+        assert_eq!(block_bytes(n, 3), (BLOCK_ROWS * 3 * 8) as u64);
+        assert_eq!(block_bytes(10, 3), 240);
     }
 
     // A constant statistic has zero standard error and an interval of width zero.

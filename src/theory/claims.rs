@@ -33,7 +33,10 @@ use super::rule_bias::{
     min_bias, min_bias_for_law, mst_bias_for_law, mst_bias_from_order_stats, thm2_mst,
 };
 use super::{ErrorModel, ParamError, PolicyModel, TaddModel};
-use crate::montecarlo::{estimate, estimate_rows, fill_uniform, Estimate};
+use crate::montecarlo::{
+    block_bytes, estimate_rows_with_progress, estimate_with_progress, fill_uniform, Estimate,
+};
+use crate::progress::{Progress, Silent};
 use crate::targets::{min_unchecked, mst_unchecked, tadd_unchecked};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -348,6 +351,7 @@ fn kth_smallest(row: &[f64], k: usize) -> f64 {
 struct Ctx<'a> {
     cfg: &'a CheckedConfig,
     out: Vec<Pending>,
+    progress: &'a dyn Progress,
 }
 
 impl Ctx<'_> {
@@ -370,7 +374,9 @@ impl Ctx<'_> {
             }
             _ => r.iter_mut().for_each(|v| *v = law.sample(rng)),
         };
-        estimate_rows(self.cfg.samples, self.seed(claim, params), m, fill, g)
+        self.progress.stage(claim);
+        let seed = self.seed(claim, params);
+        estimate_rows_with_progress(self.cfg.samples, seed, m, fill, g, self.progress)
     }
 
     fn draws(
@@ -379,16 +385,27 @@ impl Ctx<'_> {
         params: &Value,
         g: impl FnMut(&mut ChaCha8Rng) -> f64,
     ) -> Estimate {
-        estimate(self.cfg.samples, self.seed(claim, params), g)
+        self.progress.stage(claim);
+        let seed = self.seed(claim, params);
+        estimate_with_progress(self.cfg.samples, seed, g, self.progress)
     }
 }
 
 /// Every claim for the given parameters, with verdicts at the per-row level of
 /// [`row_level`] for the table's size.
 pub fn all_claims(cfg: &CheckedConfig) -> Vec<ClaimRow> {
+    all_claims_with_progress(cfg, &Silent)
+}
+
+/// [`all_claims`], reporting to `progress` a total of
+/// [`estimate_count`]`(m_max) * samples` draws and advancing it every few thousand.
+pub fn all_claims_with_progress(cfg: &CheckedConfig, progress: &dyn Progress) -> Vec<ClaimRow> {
+    let draws = crate::resources::mul(estimate_count(cfg.m_max) as u64, cfg.samples as u64);
+    progress.set_total(draws);
     let mut ctx = Ctx {
         cfg,
         out: Vec::new(),
+        progress,
     };
     bias_rows(&mut ctx);
     order_stat_rows(&mut ctx);
@@ -399,6 +416,30 @@ pub fn all_claims(cfg: &CheckedConfig) -> Vec<ClaimRow> {
     fig1b_rows(&mut ctx);
     let level = row_level(ctx.out.len());
     ctx.out.into_iter().map(|p| p.finish(level)).collect()
+}
+
+/// How many Monte-Carlo estimates [`all_claims`] makes with rows up to `M = m_max`, each
+/// of `samples` draws (two entropy estimates serve two rows each): Theorem 2 and min,
+/// the two other laws and Figure 1b's two readings, `2 (M - 1)` each pair or reading;
+/// Eq. 15, `M (M + 1) / 2 - 1`; the orderings, entropies and errors, 13.
+pub fn estimate_count(m_max: usize) -> usize {
+    let pairs = m_max.saturating_sub(1);
+    let order_stats = m_max.saturating_mul(m_max.saturating_add(1)) / 2;
+    pairs
+        .saturating_mul(8)
+        .saturating_add(order_stats.saturating_sub(1))
+        .saturating_add(13)
+}
+
+/// Bytes a row takes, its JSON included (a generous round figure: a row is a few short
+/// strings and numbers).
+const ROW_BYTES: u64 = 4096;
+
+/// The memory [`all_claims`] needs: one Monte-Carlo block of the widest row (the draws
+/// stream through it, so this does not grow with `samples`) and the rows themselves.
+pub fn memory_needed(cfg: &CheckedConfig) -> u64 {
+    let rows = crate::resources::mul(estimate_count(cfg.m_max) as u64 + 2, ROW_BYTES);
+    crate::resources::sum([block_bytes(cfg.samples, cfg.m_max), rows])
 }
 
 fn uniform(cfg: &CheckedConfig) -> ErrorLaw {
@@ -733,5 +774,58 @@ fn fig1b_rows(ctx: &mut Ctx) {
             ours,
             mc,
         ));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::testing::{Call, Recorder};
+
+    fn config(m_max: usize, samples: usize) -> CheckedConfig {
+        TheoryConfig {
+            m_max,
+            samples,
+            ..TheoryConfig::default()
+        }
+        .check()
+        .unwrap()
+    }
+
+    // The total announced is the draws made, so the bar ends at its length; a claim
+    // added without updating `estimate_count` fails here.
+    #[test]
+    fn progress_total_is_the_draws_made() {
+        for m_max in [2, 3, 10] {
+            let cfg = config(m_max, 150);
+            let rec = Recorder::default();
+            let rows = all_claims_with_progress(&cfg, &rec);
+            let total = (estimate_count(m_max) * 150) as u64;
+            let counts = rec.counts();
+            assert_eq!(counts.len(), 1, "M = {m_max}");
+            assert_eq!((counts[0].0, counts[0].1), (total, total), "M = {m_max}");
+            assert_eq!(counts[0].2, estimate_count(m_max), "one advance a block");
+            assert_eq!(rows.len(), estimate_count(m_max) + 2);
+            let stages = rec
+                .calls()
+                .iter()
+                .filter(|c| matches!(c, Call::Stage(_)))
+                .count();
+            assert_eq!(stages, estimate_count(m_max));
+            let plain: Vec<f64> = all_claims(&cfg).iter().map(|r| r.mc_mean).collect();
+            let hooked: Vec<f64> = rows.iter().map(|r| r.mc_mean).collect();
+            assert_eq!(plain, hooked);
+        }
+        assert_eq!(estimate_count(10), 139);
+    }
+
+    // The draws stream through one block: more samples need no more memory.
+    #[test]
+    fn memory_does_not_grow_with_samples() {
+        let small = memory_needed(&config(50, 200_000));
+        let huge = memory_needed(&config(50, usize::MAX));
+        assert_eq!(small, huge);
+        assert!(huge < 16 << 20, "{huge} bytes");
+        assert!(memory_needed(&config(2, 100)) < small);
     }
 }
