@@ -136,7 +136,9 @@ pub struct CheckedConfig {
 
 impl TheoryConfig {
     /// Validates every parameter: `m_max >= 2`, the [`ErrorModel`], [`PolicyModel`] and
-    /// [`TaddModel`] bounds, a positive `action_scale` and at least [`MIN_SAMPLES`] samples.
+    /// [`TaddModel`] bounds, a positive `action_scale` (at most
+    /// [`MAX_MAGNITUDE`](super::MAX_MAGNITUDE), as every other parameter) and at least
+    /// [`MIN_SAMPLES`] samples.
     pub fn check(&self) -> Result<CheckedConfig, ParamError> {
         if self.m_max < 2 {
             return Err(ParamError::TooFewEstimates {
@@ -150,6 +152,12 @@ impl TheoryConfig {
         let tadd = TaddModel::new(self.beta, self.lambda)?;
         if !(self.action_scale.is_finite() && self.action_scale > 0.0) {
             return Err(ParamError::Scale(self.action_scale));
+        }
+        if self.action_scale > super::MAX_MAGNITUDE {
+            return Err(ParamError::TooLarge {
+                what: "the action scale",
+                got: self.action_scale,
+            });
         }
         if self.samples < MIN_SAMPLES {
             return Err(ParamError::Samples {

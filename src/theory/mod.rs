@@ -92,9 +92,30 @@ pub enum ParamError {
         /// The largest M accepted.
         max: usize,
     },
-    /// An [`ErrorLaw`](order_stats::ErrorLaw)'s scale is not positive and finite.
-    #[error("the law's scale parameter must be a positive finite number, got {0}")]
+    /// An [`ErrorLaw`](order_stats::ErrorLaw)'s scale is not positive and finite, or
+    /// exceeds [`MAX_MAGNITUDE`].
+    #[error("the law's scale parameter must be a positive finite number, at most 1e300, got {0}")]
     LawScale(f64),
+    /// A parameter larger in magnitude than [`MAX_MAGNITUDE`].
+    #[error("{what} must be at most 1e300 in magnitude, so that the closed forms' sums and integration ranges stay finite; got {got}")]
+    TooLarge {
+        /// Which parameter.
+        what: &'static str,
+        /// The value given.
+        got: f64,
+    },
+}
+
+/// The largest magnitude of a parameter: the closed forms integrate over up to about
+/// 100 scales and add the mean, which must not overflow `f64` (`1.8e308`).
+pub const MAX_MAGNITUDE: f64 = 1e300;
+
+/// Refuses `v` beyond [`MAX_MAGNITUDE`] (NaN passes, for the caller's own check).
+fn not_huge(v: f64, what: &'static str) -> Result<(), ParamError> {
+    if v.abs() > MAX_MAGNITUDE {
+        return Err(ParamError::TooLarge { what, got: v });
+    }
+    Ok(())
 }
 
 /// The largest ensemble the theory functions accept (the paper's figures stop at 10;
@@ -115,7 +136,7 @@ pub struct ErrorModel {
 }
 
 impl ErrorModel {
-    /// Validates `1 <= m <= MAX_M`, `eps > 0`, `gamma in [0, 1)`.
+    /// Validates `1 <= m <= MAX_M`, `0 < eps <= MAX_MAGNITUDE`, `gamma in [0, 1)`.
     pub fn new(m: usize, eps: f64, gamma: f64) -> Result<Self, ParamError> {
         if m < 1 {
             return Err(ParamError::TooFewEstimates {
@@ -130,6 +151,7 @@ impl ErrorModel {
         if !positive(eps) {
             return Err(ParamError::Eps(eps));
         }
+        not_huge(eps, "eps")?;
         if !(gamma.is_finite() && (0.0..1.0).contains(&gamma)) {
             return Err(ParamError::Gamma(gamma));
         }
@@ -181,7 +203,8 @@ pub struct PolicyModel {
 }
 
 impl PolicyModel {
-    /// Validates a finite `mu`, `sigma > 0`, `alpha >= 0`, `delta >= 0` and `clip > 0`.
+    /// Validates a finite `mu`, `sigma > 0`, `alpha >= 0`, `delta >= 0` and `clip > 0`, each
+    /// at most [`MAX_MAGNITUDE`] in magnitude.
     pub fn new(mu: f64, sigma: f64, alpha: f64, delta: f64, clip: f64) -> Result<Self, ParamError> {
         if !mu.is_finite() {
             return Err(ParamError::Mu(mu));
@@ -198,6 +221,11 @@ impl PolicyModel {
         if !positive(clip) {
             return Err(ParamError::Clip(clip));
         }
+        not_huge(mu, "mu")?;
+        not_huge(sigma, "sigma")?;
+        not_huge(alpha, "alpha")?;
+        not_huge(delta, "delta")?;
+        not_huge(clip, "the noise clip")?;
         Ok(PolicyModel {
             mu,
             sigma,
@@ -239,7 +267,7 @@ pub struct TaddModel {
 }
 
 impl TaddModel {
-    /// Validates `beta in [0, 1]` and a finite `lambda`.
+    /// Validates `beta in [0, 1]` and a finite `lambda` of magnitude at most [`MAX_MAGNITUDE`].
     pub fn new(beta: f64, lambda: f64) -> Result<Self, ParamError> {
         if !(beta.is_finite() && (0.0..=1.0).contains(&beta)) {
             return Err(ParamError::Beta(beta));
@@ -247,6 +275,7 @@ impl TaddModel {
         if !lambda.is_finite() {
             return Err(ParamError::Lambda(lambda));
         }
+        not_huge(lambda, "lambda")?;
         Ok(TaddModel { beta, lambda })
     }
     /// The weight `beta` of `min(Q_1, Q_2)` in TADD's target.
@@ -312,6 +341,24 @@ mod tests {
             Err(ParamError::Mu(_))
         ));
         assert_eq!(TaddModel::new(1.1, 1.0), Err(ParamError::Beta(1.1)));
+        // Finite but so large that an integration range would overflow.
+        assert!(matches!(
+            ErrorModel::new(3, 1e301, 0.9),
+            Err(ParamError::TooLarge { what: "eps", .. })
+        ));
+        assert!(ErrorModel::new(3, 1e300, 0.9).is_ok());
+        assert!(matches!(
+            PolicyModel::new(0.0, 1e308, 0.2, 0.2, 0.5),
+            Err(ParamError::TooLarge { what: "sigma", .. })
+        ));
+        assert!(matches!(
+            PolicyModel::new(-1e301, 1.0, 0.2, 0.2, 0.5),
+            Err(ParamError::TooLarge { what: "mu", .. })
+        ));
+        assert!(matches!(
+            TaddModel::new(0.5, -1e308),
+            Err(ParamError::TooLarge { what: "lambda", .. })
+        ));
         assert!(matches!(
             TaddModel::new(0.5, f64::NAN),
             Err(ParamError::Lambda(_))

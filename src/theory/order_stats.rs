@@ -39,7 +39,8 @@ pub enum ErrorLaw {
 }
 
 impl ErrorLaw {
-    /// `U[-eps, eps]`; refuses an `eps` that is not positive and finite.
+    /// `U[-eps, eps]`; refuses an `eps` that is not positive and finite, or above
+    /// [`MAX_MAGNITUDE`](super::MAX_MAGNITUDE) (as the other laws do their scale).
     pub fn uniform(eps: f64) -> Result<Self, ParamError> {
         check_scale(eps).map(|eps| ErrorLaw::Uniform { eps })
     }
@@ -148,7 +149,8 @@ impl ErrorLaw {
 }
 
 fn check_scale(v: f64) -> Result<f64, ParamError> {
-    if v.is_finite() && v > 0.0 {
+    // The quadrature spans up to 95 scales: beyond MAX_MAGNITUDE its range overflows.
+    if v.is_finite() && v > 0.0 && v <= super::MAX_MAGNITUDE {
         Ok(v)
     } else {
         Err(ParamError::LawScale(v))
