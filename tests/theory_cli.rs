@@ -5,6 +5,26 @@ use serde_json::Value;
 use std::collections::BTreeSet;
 use std::process::Command;
 
+/// What a progress bar leaves on a stream: its escape codes, carriage returns, bar
+/// glyphs or its rate.
+fn has_bar(stderr: &str) -> bool {
+    stderr.contains('\x1b')
+        || stderr.contains('\r')
+        || stderr.contains(['█', '░'])
+        || stderr.contains("samples/s")
+}
+
+/// `command` run under a pseudo-terminal by util-linux's `script`, stdout and stderr
+/// together; `None` where `script` is not installed.
+fn on_a_terminal(command: &str) -> Option<String> {
+    let out = Command::new("script")
+        .args(["-q", "-e", "-c", command, "/dev/null"])
+        .stdin(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    Some(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
 /// Samples per claim in these runs: enough for the verdicts at the 99.99% level.
 const SAMPLES: &str = "20000";
 
@@ -172,7 +192,7 @@ fn writes_figures() {
 
 #[test]
 fn refuses_bad_parameters() {
-    let cases: [(&[&str], &str); 20] = [
+    let cases: [(&[&str], &str); 26] = [
         (&["--m-max", "1"], "M must be at least 2"),
         (&["--m-max", "0"], "M must be at least 2"),
         (&["--m-max", "51"], "at most 50"),
@@ -193,13 +213,24 @@ fn refuses_bad_parameters() {
         (&["--sigma", "0"], "sigma"),
         (&["--sigma", "-1"], "sigma"),
         (&["--beta", "1.5"], "beta"),
+        // Finite but so large that an integration range overflowed (a panic before).
+        (&["--eps", "1e308"], "eps must be at most 1e300"),
+        (&["--sigma", "1e308"], "sigma must be at most 1e300"),
+        (&["--mu", "-1e301"], "mu must be at most 1e300"),
+        (&["--delta", "1e308"], "delta must be at most 1e300"),
+        (
+            &["--action-scale", "1e308"],
+            "action scale must be at most 1e300",
+        ),
+        (&["--lambda", "1e308"], "lambda must be at most 1e300"),
     ];
     for (args, needle) in cases {
         let mut all = vec!["theory"];
         all.extend_from_slice(args);
         let out = opac(&all);
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "{args:?} was accepted");
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
         assert!(
             err.contains(needle),
             "{args:?}: stderr lacks '{needle}': {err}"
@@ -220,4 +251,38 @@ fn refuses_bad_parameters() {
     assert!(out.stdout.is_empty());
     assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
     std::fs::remove_file(&file).unwrap();
+}
+
+// Under `cargo test` stderr is a pipe: the bar must stay away, escape codes and all.
+#[test]
+fn no_progress_bar_when_stderr_is_not_a_terminal() {
+    let out = opac(&["theory", "--samples", "20000", "--m-max", "3"]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!has_bar(&err), "{err:?}");
+    assert!(err.is_empty(), "{err:?}");
+    assert!(!has_bar(&String::from_utf8_lossy(&out.stdout)));
+}
+
+// On a terminal, a run of 1e11 samples a claim shows samples counted within its first
+// seconds (it printed nothing for minutes before), against the whole table's draws.
+#[test]
+fn progress_bar_moves_on_a_terminal() {
+    let cmd = format!(
+        "timeout -s INT 3 {} theory --samples 100000000000",
+        env!("CARGO_BIN_EXE_opac")
+    );
+    let Some(screen) = on_a_terminal(&cmd) else {
+        eprintln!("SKIP: util-linux script is not installed");
+        return;
+    };
+    // 139 estimates of 1e11 draws at the default --m-max.
+    let total = "/13,900,000,000,000 samples";
+    assert!(screen.contains(total), "{screen:?}");
+    let moved = screen.split(total).any(|before| {
+        let pos = before.rsplit(' ').next().unwrap_or("");
+        !pos.is_empty() && pos.chars().all(|c| c.is_ascii_digit() || c == ',') && pos != "0"
+    });
+    assert!(moved, "no samples counted: {screen:?}");
+    assert!(screen.contains("thm2_mst"), "the claim running is named");
 }

@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 pub mod bench;
 pub mod envs;
 pub mod flags;
+pub mod progress;
 pub mod report;
 pub mod sweep;
 pub mod tabular;

@@ -1,9 +1,11 @@
 //! `opac theory`: the paper's closed forms against Monte-Carlo, as a table or JSON, and
 //! Figures 1a/1b as PNG.
 
+use crate::cli::progress::Bar;
 use crate::plot::{line_chart, Chart, Series};
 use crate::theory::claims::{
-    all_claims, row_level, CheckedConfig, ClaimRow, TheoryConfig, Verdict, FAMILY_ALPHA,
+    all_claims_with_progress, memory_needed, row_level, CheckedConfig, ClaimRow, TheoryConfig,
+    Verdict, FAMILY_ALPHA,
 };
 use crate::theory::fig1::{fig1a_series, population_violation_probability};
 use crate::theory::order_stats::ErrorLaw;
@@ -85,10 +87,21 @@ impl TheoryArgs {
 /// (and Figure 1 with `--out`).
 pub fn run(args: TheoryArgs) -> anyhow::Result<()> {
     let cfg = args.config().check().context("invalid theory parameters")?;
+    // The draws stream through one block, so this is about the block and the rows, not
+    // --samples; checked all the same, before anything is allocated.
+    crate::resources::check(
+        &format!(
+            "the Monte-Carlo block and the table (--m-max {})",
+            cfg.m_max
+        ),
+        memory_needed(&cfg),
+    )?;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let rows = all_claims(&cfg);
+    let bar = Bar::stderr("samples");
+    let rows = all_claims_with_progress(&cfg, &bar);
+    bar.finish();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else {
