@@ -114,8 +114,9 @@ pub enum TabularError {
     /// An exploration rate outside `[0, 1]`.
     #[error("epsilon must lie in [0, 1], got {0}")]
     EpsilonOutOfRange(f64),
-    /// A non-finite initial value or a negative half-width ([`TableInit`](super::learner::TableInit)).
-    #[error("table initialisation value must be finite (and a half-width >= 0), got {0}")]
+    /// A non-finite or huge initial value or a negative half-width
+    /// ([`TableInit`](super::learner::TableInit)).
+    #[error("table initialisation value must be finite and at most 1e300 in magnitude (and a half-width >= 0), got {0}")]
     BadInit(f64),
     /// Maxmin Q-learning with no tables.
     #[error("Maxmin Q-learning needs at least 1 table, got {0}")]

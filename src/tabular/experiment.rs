@@ -8,9 +8,11 @@
 //! - on the maximization-bias MDP, whether each episode's first action (in `A`) was left.
 
 use super::common::{rng_for, TabularError};
-use super::learner::{make_learner, LearnerKind, LearnerParams, Tables, Transition};
+use super::learner::{make_learner, LearnerKind, LearnerParams, Schedule, Tables, Transition};
 use super::mdp::{FiniteMdp, MdpKind, MAX_BIAS_A, MAX_BIAS_LEFT};
 use crate::plot::{line_chart, Chart, PlotError, Series};
+use crate::progress::{Progress, Silent};
+use crate::resources::{mul, sum};
 use ndarray::{Array2, Zip};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -53,11 +55,61 @@ impl ExperimentConfig {
 
     /// The steps at which runs are measured (strictly increasing, from 0 to `steps`).
     pub fn checkpoint_steps(&self) -> Vec<usize> {
+        // More checkpoints than steps measure every step: say so rather than build (and
+        // dedup) a list as long as the flag.
+        if self.checkpoints >= self.steps {
+            return (0..=self.steps).collect();
+        }
         let mut out: Vec<usize> = (0..=self.checkpoints)
             .map(|j| ((j as f64) * self.steps as f64 / self.checkpoints as f64).round() as usize)
             .collect();
         out.dedup();
         out
+    }
+
+    /// The bytes the runs of [`run_experiment`] keep or use at once, on an MDP of
+    /// `states` x `actions` (`episodic`: one with terminal states, whose runs record each
+    /// episode's first action), saturating. Every run's trace is kept until the end:
+    /// per run, the mean table at each checkpoint and the final tables; the learner
+    /// running holds its tables and update counts; the step-size cache is shared. The
+    /// MDP itself is [`FiniteMdp::memory_needed`].
+    pub fn memory_needed(&self, states: usize, actions: usize, episodic: bool) -> u64 {
+        let sa = mul(states as u64, actions as u64);
+        let points = (self.checkpoints.min(self.steps) as u64).saturating_add(1);
+        // One checkpoint: the mean table and the numbers beside it.
+        let point = sum([mul(sa, 8), std::mem::size_of::<TracePoint>() as u64]);
+        // An episode is at least one step; the vector may hold twice what it uses.
+        let episodes = if episodic {
+            mul(self.steps as u64, 16)
+        } else {
+            0
+        };
+        let per_learner = self.learners.iter().map(|kind| {
+            let tables = kind.n_tables(&self.params) as u64;
+            let run = sum([
+                mul(points, point),
+                // The final tables, values (8 bytes) and update counts (4).
+                mul(mul(sa, tables), 12),
+                mul(states as u64, 8),
+                episodes,
+                std::mem::size_of::<RunTrace>() as u64,
+            ]);
+            // The seeds' traces, the one running (tables, counts, scratch) and the
+            // report's rows (a few hundred bytes a checkpoint, JSON text included).
+            sum([
+                mul(self.seeds as u64, run),
+                mul(mul(sa, tables), 12),
+                mul(sa, 16),
+                mul(points, 512),
+                episodes / 2,
+            ])
+        });
+        // Robbins-Monro's cache of step sizes grows with the steps, to 2^22 of them.
+        let lut = match self.params.schedule {
+            Schedule::RobbinsMonro { .. } => mul((self.steps as u64).clamp(1 << 16, 1 << 22), 8),
+            Schedule::Constant { .. } => 0,
+        };
+        sum(per_learner.chain([lut]))
     }
 }
 
@@ -160,6 +212,23 @@ pub fn run_learner(
     config: &ExperimentConfig,
     k: usize,
 ) -> Result<RunTrace, TabularError> {
+    run_learner_with_progress(mdp, q_star, kind, config, k, &Silent)
+}
+
+/// Steps between two advances of the progress hook: often enough for a bar to move
+/// many times a second, rarely enough to cost nothing.
+const PROGRESS_EVERY: usize = 1 << 14;
+
+/// [`run_learner`], advancing `progress` by the updates made (every
+/// [`PROGRESS_EVERY`] and at the end, `config.steps` in all; no `set_total`).
+pub fn run_learner_with_progress(
+    mdp: &FiniteMdp,
+    q_star: &Array2<f64>,
+    kind: LearnerKind,
+    config: &ExperimentConfig,
+    k: usize,
+    progress: &dyn Progress,
+) -> Result<RunTrace, TabularError> {
     if config.steps == 0 {
         return Err(TabularError::ZeroSteps);
     }
@@ -174,10 +243,15 @@ pub fn run_learner(
     let mut s = mdp.sample_start(&mut rng);
     let mut first_of_episode = true;
     let mut first_action = 0;
+    let mut reported = 0;
     for step in 0..=steps {
         while next_checkpoint.peek() == Some(&step) {
             points.push(measure(learner.tables(), q_star, &valid, step));
             next_checkpoint.next();
+        }
+        if step - reported == PROGRESS_EVERY || step == steps {
+            progress.advance((step - reported) as u64);
+            reported = step;
         }
         if step == steps {
             break;
@@ -378,12 +452,25 @@ pub fn run_experiment(
     q_star: &Array2<f64>,
     config: &ExperimentConfig,
 ) -> Result<(ExperimentReport, Vec<Vec<RunTrace>>), TabularError> {
+    run_experiment_with_progress(mdp, q_star, config, &Silent)
+}
+
+/// [`run_experiment`], reporting to `progress` a total of learners x seeds x steps
+/// updates and advancing it as they are made.
+pub fn run_experiment_with_progress(
+    mdp: &FiniteMdp,
+    q_star: &Array2<f64>,
+    config: &ExperimentConfig,
+    progress: &dyn Progress,
+) -> Result<(ExperimentReport, Vec<Vec<RunTrace>>), TabularError> {
     config.validate()?;
+    let runs = mul(config.learners.len() as u64, config.seeds as u64);
+    progress.set_total(mul(runs, config.steps as u64));
     let mut all = Vec::with_capacity(config.learners.len());
     let mut learners = Vec::with_capacity(config.learners.len());
     for &kind in &config.learners {
         let traces = (0..config.seeds)
-            .map(|k| run_learner(mdp, q_star, kind, config, k))
+            .map(|k| run_learner_with_progress(mdp, q_star, kind, config, k, progress))
             .collect::<Result<Vec<_>, _>>()?;
         learners.push(summarize(kind, &traces, mdp, q_star));
         all.push(traces);
@@ -590,4 +677,99 @@ pub fn write_figures(
         written.push(path);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::testing::Recorder;
+    use crate::tabular::mdp::SOLVER_TOLERANCE;
+
+    fn config(steps: usize, seeds: usize, checkpoints: usize) -> ExperimentConfig {
+        ExperimentConfig {
+            steps,
+            seeds,
+            base_seed: 3,
+            checkpoints,
+            learners: vec![LearnerKind::QLearning, LearnerKind::ClippedTripleQ],
+            params: LearnerParams {
+                epsilon: 0.1,
+                schedule: Schedule::robbins_monro(0.8).unwrap(),
+                init: crate::tabular::TableInit::Zeros,
+                maxmin_tables: 3,
+                tadd_beta: 0.95,
+            },
+        }
+    }
+
+    // The bar's length is the updates made, in steps a bar can show, whether or not the
+    // steps are a multiple of the reporting interval; the results do not change.
+    #[test]
+    fn progress_counts_every_update_once() {
+        let mdp = FiniteMdp::random(4, 2, 0.9, 1.0, 1.0, 1).unwrap();
+        let q = mdp.value_iteration(SOLVER_TOLERANCE).unwrap().q;
+        for steps in [2 * PROGRESS_EVERY, 2 * PROGRESS_EVERY + 3, 5] {
+            let cfg = config(steps, 2, 4);
+            let rec = Recorder::default();
+            let (hooked, _) = run_experiment_with_progress(&mdp, &q, &cfg, &rec).unwrap();
+            let total = (2 * 2 * steps) as u64;
+            let counts = rec.counts();
+            assert_eq!(counts.len(), 1, "{steps} steps");
+            assert_eq!((counts[0].0, counts[0].1), (total, total), "{steps} steps");
+            // Never more than an interval between two advances.
+            assert!(counts[0].2 >= 4 * steps.div_ceil(PROGRESS_EVERY));
+            let (plain, _) = run_experiment(&mdp, &q, &cfg).unwrap();
+            assert_eq!(
+                serde_json::to_string(&plain).unwrap(),
+                serde_json::to_string(&hooked).unwrap()
+            );
+        }
+    }
+
+    // The backup bound holds (value iteration never needs more), so the count ends at
+    // its total exactly when the solver converges.
+    #[test]
+    fn value_iteration_progress_bounds_the_backups() {
+        for (seed, gamma) in [(0, 0.0), (1, 0.5), (2, 0.9), (3, 0.99)] {
+            let mdp = FiniteMdp::random(6, 3, gamma, 0.5, 1.0, seed).unwrap();
+            let rec = Recorder::default();
+            let sol = mdp
+                .value_iteration_with_progress(SOLVER_TOLERANCE, &rec)
+                .unwrap();
+            let counts = rec.counts();
+            assert_eq!(counts.len(), 1);
+            let (total, advanced, _) = counts[0];
+            assert_eq!(advanced, total, "gamma {gamma}");
+            assert!(sol.iterations as u64 <= total, "gamma {gamma}: {sol:?}");
+            assert_eq!(sol.q, mdp.value_iteration(SOLVER_TOLERANCE).unwrap().q);
+        }
+    }
+
+    #[test]
+    fn more_checkpoints_than_steps_measure_every_step() {
+        let cfg = config(10, 1, usize::MAX);
+        assert_eq!(cfg.checkpoint_steps(), (0..=10).collect::<Vec<_>>());
+        // The same list the rounding gives when it is asked for just as many.
+        assert_eq!(config(10, 1, 10).checkpoint_steps(), cfg.checkpoint_steps());
+        assert_eq!(config(10, 1, 37).checkpoint_steps(), cfg.checkpoint_steps());
+    }
+
+    #[test]
+    fn memory_grows_with_what_is_kept() {
+        let base = config(1000, 10, 50);
+        let m = base.memory_needed(8, 3, false);
+        assert!(m > 0);
+        assert!(config(1000, 20, 50).memory_needed(8, 3, false) > m);
+        assert!(config(1000, 10, 100).memory_needed(8, 3, false) > m);
+        assert!(base.memory_needed(80, 3, false) > m);
+        assert!(base.memory_needed(8, 3, true) > m);
+        // Absurd sizes saturate instead of wrapping round to small numbers.
+        let huge = config(usize::MAX, usize::MAX, usize::MAX);
+        assert_eq!(huge.memory_needed(usize::MAX, usize::MAX, true), u64::MAX);
+        assert_eq!(FiniteMdp::memory_needed(usize::MAX, 2), u64::MAX);
+        assert_eq!(
+            FiniteMdp::memory_needed(10, 2),
+            10 * 2 * 10 * 36 + 20 * 80 + 320
+        );
+    }
 }

@@ -110,7 +110,7 @@ impl Schedule {
     pub fn reserve(self, max_updates: usize) -> Self {
         match self {
             Schedule::RobbinsMonro { omega, lut } => {
-                let len = (max_updates + 2).min(MAX_ALPHA_LUT_LEN);
+                let len = max_updates.saturating_add(2).min(MAX_ALPHA_LUT_LEN);
                 if len <= lut.len() {
                     Schedule::RobbinsMonro { omega, lut }
                 } else {
@@ -153,6 +153,10 @@ impl Schedule {
     }
 }
 
+/// The largest magnitude of an initial table value: the uniform draw's range, twice the
+/// half-width, must stay finite (rand panics on one that overflows).
+pub const MAX_INIT: f64 = 1e300;
+
 /// How tables start.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TableInit {
@@ -168,14 +172,13 @@ pub enum TableInit {
 }
 
 impl TableInit {
-    /// Refuses a non-finite value or a negative half-width.
+    /// Refuses a non-finite value, one above [`MAX_INIT`] in magnitude, or a negative
+    /// half-width.
     pub fn validate(&self) -> Result<(), TabularError> {
         match *self {
             TableInit::Zeros => Ok(()),
-            TableInit::Constant(c) if c.is_finite() => Ok(()),
-            TableInit::Uniform { half_width } if half_width.is_finite() && half_width >= 0.0 => {
-                Ok(())
-            }
+            TableInit::Constant(c) if c.is_finite() && c.abs() <= MAX_INIT => Ok(()),
+            TableInit::Uniform { half_width } if (0.0..=MAX_INIT).contains(&half_width) => Ok(()),
             TableInit::Constant(v) | TableInit::Uniform { half_width: v } => {
                 Err(TabularError::BadInit(v))
             }
@@ -255,6 +258,17 @@ impl LearnerKind {
             LearnerKind::ClippedTripleQOneTable => "clipped_triple_q_one_table",
             LearnerKind::MaxminQ => "maxmin_q",
             LearnerKind::Tadd => "tadd",
+        }
+    }
+
+    /// How many tables the learner keeps (Maxmin's from `params`).
+    pub fn n_tables(self, params: &LearnerParams) -> usize {
+        match self {
+            LearnerKind::QLearning => 1,
+            LearnerKind::DoubleQ | LearnerKind::ClippedDoubleQ => 2,
+            LearnerKind::ClippedTripleQ | LearnerKind::ClippedTripleQOneTable => 3,
+            LearnerKind::MaxminQ => params.maxmin_tables,
+            LearnerKind::Tadd => 3,
         }
     }
 
@@ -744,20 +758,17 @@ pub fn make_learner(
     rng: &mut ChaCha8Rng,
 ) -> Result<Box<dyn Learner>, TabularError> {
     params.validate()?;
-    let tables = |m: usize, rng: &mut ChaCha8Rng| Tables::new(mdp, m, params, rng);
+    // One count of tables, shared with the memory estimate.
+    let tables = Tables::new(mdp, kind.n_tables(params), params, rng)?;
     Ok(match kind {
-        LearnerKind::QLearning => Box::new(QLearning {
-            tables: tables(1, rng)?,
-        }),
-        LearnerKind::DoubleQ => Box::new(DoubleQ {
-            tables: tables(2, rng)?,
-        }),
-        LearnerKind::ClippedDoubleQ => Box::new(RuleAtGreedy::clipped_double_q(tables(2, rng)?)?),
-        LearnerKind::ClippedTripleQ => Box::new(RuleAtGreedy::clipped_triple_q(tables(3, rng)?)?),
+        LearnerKind::QLearning => Box::new(QLearning { tables }),
+        LearnerKind::DoubleQ => Box::new(DoubleQ { tables }),
+        LearnerKind::ClippedDoubleQ => Box::new(RuleAtGreedy::clipped_double_q(tables)?),
+        LearnerKind::ClippedTripleQ => Box::new(RuleAtGreedy::clipped_triple_q(tables)?),
         LearnerKind::ClippedTripleQOneTable => {
-            Box::new(RuleAtGreedy::clipped_triple_q_one_table(tables(3, rng)?)?)
+            Box::new(RuleAtGreedy::clipped_triple_q_one_table(tables)?)
         }
-        LearnerKind::MaxminQ => Box::new(MaxminQ::new(tables(params.maxmin_tables, rng)?)?),
-        LearnerKind::Tadd => Box::new(RuleAtGreedy::tadd(tables(3, rng)?, params.tadd_beta)?),
+        LearnerKind::MaxminQ => Box::new(MaxminQ::new(tables)?),
+        LearnerKind::Tadd => Box::new(RuleAtGreedy::tadd(tables, params.tadd_beta)?),
     })
 }

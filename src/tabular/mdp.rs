@@ -4,6 +4,8 @@
 //! exact solutions (value iteration for `Q*`, policy evaluation for `Q^pi`).
 
 use super::common::TabularError;
+use crate::progress::{Progress, Silent};
+use crate::resources::{mul, sum};
 use ndarray::{Array2, Array3, ArrayView1};
 use rand::Rng;
 use rand_distr::{Distribution, Gamma, StandardNormal};
@@ -464,7 +466,15 @@ impl FiniteMdp {
 
     /// Iterates `q <- T q` from zero until `||q_{k+1} - q_k||_inf <= tol (1 - gamma) / gamma`,
     /// which bounds `||q_{k+1} - q_fixed||_inf <= tol` (T is a gamma-contraction).
-    fn iterate(&self, policy: Option<&Array2<f64>>, tol: f64) -> Result<Solution, TabularError> {
+    ///
+    /// `progress` gets a total of [`FiniteMdp::backup_bound`] backups and an advance per
+    /// backup; at convergence the rest of the total at once.
+    fn iterate(
+        &self,
+        policy: Option<&Array2<f64>>,
+        tol: f64,
+        progress: &dyn Progress,
+    ) -> Result<Solution, TabularError> {
         if !(tol.is_finite() && tol > 0.0) {
             return Err(TabularError::BadTolerance(tol));
         }
@@ -474,11 +484,20 @@ impl FiniteMdp {
         } else {
             f64::INFINITY
         };
+        let total = self.backup_bound(threshold) as u64;
+        progress.set_total(total);
+        let mut done = 0;
         for iterations in 1..=MAX_SOLVER_ITERATIONS {
             let next = self.backup(&q, policy);
             let change = (&next - &q).iter().fold(0.0f64, |m, d| m.max(d.abs()));
             q = next;
+            // Rounding may take a backup more than the bound: the count stops at it.
+            if done < total {
+                progress.advance(1);
+                done += 1;
+            }
             if change <= threshold {
+                progress.advance(total - done);
                 return Ok(Solution {
                     q,
                     iterations,
@@ -491,9 +510,51 @@ impl FiniteMdp {
         })
     }
 
+    /// The most backups [`FiniteMdp::value_iteration`] or policy evaluation can take to
+    /// reach `||q_{k+1} - q_k||_inf <= threshold` from zero: the first backup changes `q`
+    /// by `R = max |r̄|` and the k-th by at most `gamma^(k-1) R`, so
+    /// `1 + ceil(ln(threshold / R) / ln gamma)`, capped at the solvers' iteration limit.
+    fn backup_bound(&self, threshold: f64) -> usize {
+        let r = self.reward_mean.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if r <= threshold || self.gamma == 0.0 {
+            return 1;
+        }
+        let k = 1.0 + ((threshold / r).ln() / self.gamma.ln()).ceil();
+        if k.is_finite() {
+            (k as usize).clamp(1, MAX_SOLVER_ITERATIONS)
+        } else {
+            MAX_SOLVER_ITERATIONS
+        }
+    }
+
     /// `Q*` by value iteration, to within `tol` in the sup norm.
     pub fn value_iteration(&self, tol: f64) -> Result<Solution, TabularError> {
-        self.iterate(None, tol)
+        self.iterate(None, tol, &Silent)
+    }
+
+    /// [`FiniteMdp::value_iteration`], reporting its backups to `progress`: a total
+    /// bounded from the rewards and `gamma` (at most the solver's iteration limit), one
+    /// advance per backup, the rest of the total at convergence.
+    pub fn value_iteration_with_progress(
+        &self,
+        tol: f64,
+        progress: &dyn Progress,
+    ) -> Result<Solution, TabularError> {
+        self.iterate(None, tol, progress)
+    }
+
+    /// The bytes that drawing (or building) and solving an MDP of `states` x `actions`
+    /// need at their peak, saturating: `P[s, a, s']` (8 bytes an entry), its alias
+    /// tables (16) and their scratch while they are built (12), so 36 bytes per
+    /// `(s, a, s')`; then the reward and noise arrays and value iteration's few
+    /// `[S, A]` arrays.
+    pub fn memory_needed(states: usize, actions: usize) -> u64 {
+        let sa = mul(states as u64, actions as u64);
+        sum([
+            mul(mul(sa, states as u64), 36),
+            mul(sa, 80),
+            mul(states as u64, 32),
+        ])
     }
 
     /// `Q^pi` of a stochastic policy `pi[s, a]` (rows of non-terminal states sum to 1),
@@ -520,7 +581,7 @@ impl FiniteMdp {
                 return Err(TabularError::RowSum { s, a: 0, sum });
             }
         }
-        self.iterate(Some(pi), tol)
+        self.iterate(Some(pi), tol, &Silent)
     }
 }
 
