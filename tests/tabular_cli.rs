@@ -145,7 +145,8 @@ fn default_commands_run_and_write_figures() {
 fn fails_with(args: &[&str], needle: &str) {
     let out = opac(args);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "{args:?} should fail");
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     assert!(out.stdout.is_empty(), "{args:?} printed a result");
     assert!(
         stderr.contains(needle),
@@ -203,4 +204,112 @@ fn other_bad_parameters_exit_non_zero() {
     fails_with(&["--epsilon", "1.5"], "epsilon must lie in [0, 1]");
     fails_with(&["--tadd-beta", "2"], "beta must lie in [0, 1]");
     fails_with(&["--mdp", "sideways"], "invalid value 'sideways'");
+}
+
+/// What a progress bar leaves on a stream: its escape codes, carriage returns, bar
+/// glyphs or its rate.
+fn has_bar(stderr: &str) -> bool {
+    stderr.contains('\x1b')
+        || stderr.contains('\r')
+        || stderr.contains(['█', '░'])
+        || stderr.contains("updates/s")
+        || stderr.contains("backups/s")
+}
+
+// Under `cargo test` stderr is a pipe: no bar, no escape codes, nothing at all.
+#[test]
+fn no_progress_bar_when_stderr_is_not_a_terminal() {
+    for args in [
+        &["--json", "--steps", "40000", "--seeds", "2"][..],
+        &["--mdp", "max-bias", "--steps", "200", "--seeds", "20"][..],
+    ] {
+        let out = opac(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {err}");
+        assert!(!has_bar(&err), "{args:?}: {err:?}");
+        assert!(err.is_empty(), "{args:?}: {err:?}");
+    }
+}
+
+/// Refused before anything is allocated: exit 2, both numbers, nothing on stdout, no
+/// panic. (Each of these aborted in the allocator, overflowed or built a list as long
+/// as the flag before; refused up front, they return at once.)
+fn refused_for_memory(args: &[&str]) {
+    let out = opac(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert!(out.stdout.is_empty(), "{args:?} printed a result");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    for needle in ["needs about ", "this machine has "] {
+        let at = err
+            .find(needle)
+            .unwrap_or_else(|| panic!("{args:?}: no '{needle}' in {err}"));
+        let number = &err[at + needle.len()..];
+        assert!(
+            number.starts_with(|c: char| c.is_ascii_digit()),
+            "{args:?}: '{needle}' is not followed by a number: {err}"
+        );
+        assert!(
+            number.contains("B"),
+            "{args:?}: no unit after '{needle}': {err}"
+        );
+    }
+}
+
+// Each of these needs far more than any machine: petabytes or the saturated 1.6e4 PiB.
+#[test]
+fn configurations_too_large_for_memory_are_refused_up_front() {
+    const HUGE: &str = "18446744073709551615";
+    // The MDP's transition and alias tables grow as states^2 x actions.
+    refused_for_memory(&["--states", "1000000000"]);
+    refused_for_memory(&["--states", HUGE]);
+    refused_for_memory(&["--mdp", "max-bias", "--actions", "10000000000"]);
+    refused_for_memory(&["--actions", HUGE]);
+    // Every run's trace is kept: seeds x learners x checkpoints x states x actions.
+    refused_for_memory(&["--seeds", "100000000000", "--steps", "10"]);
+    refused_for_memory(&["--seeds", HUGE]);
+    refused_for_memory(&["--checkpoints", HUGE, "--steps", HUGE]);
+    refused_for_memory(&["--maxmin-tables", "1000000000000", "--steps", "10"]);
+    // Episodic runs record each episode's first action (this overflowed before).
+    refused_for_memory(&["--mdp", "max-bias", "--steps", HUGE]);
+    refused_for_memory(&["--mdp", "max-bias", "--steps", "100000000000000"]);
+}
+
+#[test]
+fn extreme_flags_end_in_a_result_or_a_message_never_a_panic() {
+    // More checkpoints than steps measure every step (built a list of 2^64 before).
+    let v = json(&[
+        "--json",
+        "--checkpoints",
+        "18446744073709551615",
+        "--steps",
+        "100",
+        "--seeds",
+        "1",
+        "--learners",
+        "q_learning",
+    ]);
+    let cps = v["learners"][0]["checkpoints"].as_array().unwrap();
+    assert_eq!(cps.len(), 101);
+    // A uniform initialisation this wide overflowed rand's range.
+    fails_with(&["--init-value", "1.7e308"], "at most 1e300 in magnitude");
+    fails_with(
+        &["--init", "constant", "--init-value", "-1e301"],
+        "at most 1e300 in magnitude",
+    );
+    for (args, needle) in [
+        (&["--seeds", "0"][..], "seeds"),
+        (&["--steps", "0"][..], "steps"),
+        (&["--checkpoints", "0"][..], "checkpoints"),
+        (&["--maxmin-tables", "0"][..], "Maxmin"),
+        (&["--states", "0"][..], "at least one state"),
+        (&["--actions", "0"][..], "at least one state and one action"),
+        (&["--concentration", "1e308", "--steps", "10"][..], "sum to"),
+    ] {
+        let out = opac(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
 }

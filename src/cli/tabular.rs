@@ -10,11 +10,13 @@
 //!   `1/(n+1)^0.8`; tables drawn uniformly in `[-w, w]` per entry (w = 1 on random MDPs,
 //!   0.1 on max-bias) so that the tables start apart; `Q*` by value iteration to 1e-10.
 
+use crate::cli::progress::Bar;
+use crate::progress::Progress;
+use crate::tabular::experiment::run_experiment_with_progress;
 use crate::tabular::experiment::{describe_mdp, write_figures};
 use crate::tabular::mdp::SOLVER_TOLERANCE;
 use crate::tabular::{
-    run_experiment, ExperimentConfig, FiniteMdp, LearnerKind, LearnerParams, Schedule, TableInit,
-    TabularError,
+    ExperimentConfig, FiniteMdp, LearnerKind, LearnerParams, Schedule, TableInit, TabularError,
 };
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -118,6 +120,12 @@ pub struct TabularArgs {
 
 /// Builds the MDP and the experiment from the flags, validating everything.
 pub fn build(args: &TabularArgs) -> Result<(FiniteMdp, ExperimentConfig), TabularError> {
+    let config = experiment(args)?;
+    Ok((mdp(args)?, config))
+}
+
+/// The experiment of the flags, validated; allocates nothing that grows with them.
+fn experiment(args: &TabularArgs) -> Result<ExperimentConfig, TabularError> {
     let random = args.mdp == MdpChoice::Random;
     // Validate both step-size flags, whichever schedule is used, so a bad value is never
     // silently ignored.
@@ -141,18 +149,6 @@ pub fn build(args: &TabularArgs) -> Result<(FiniteMdp, ExperimentConfig), Tabula
         Some(list) => LearnerKind::parse_list(list)?,
         None => LearnerKind::ALL.to_vec(),
     };
-    let mdp = if random {
-        FiniteMdp::random(
-            args.states,
-            args.actions.unwrap_or(3),
-            args.gamma.unwrap_or(0.9),
-            args.concentration,
-            args.noise_std,
-            args.seed,
-        )?
-    } else {
-        FiniteMdp::max_bias(args.actions.unwrap_or(10), args.gamma.unwrap_or(0.99))?
-    };
     let config = ExperimentConfig {
         steps,
         seeds: args.seeds.unwrap_or(if random { 10 } else { 2_000 }),
@@ -168,14 +164,69 @@ pub fn build(args: &TabularArgs) -> Result<(FiniteMdp, ExperimentConfig), Tabula
         },
     };
     config.validate()?;
-    Ok((mdp, config))
+    Ok(config)
+}
+
+/// The MDP's states and actions, and whether it has terminal states, from the flags.
+fn mdp_shape(args: &TabularArgs) -> (usize, usize, bool) {
+    match args.mdp {
+        MdpChoice::Random => (args.states, args.actions.unwrap_or(3), false),
+        MdpChoice::MaxBias => (3, args.actions.unwrap_or(10), true),
+    }
+}
+
+/// The MDP of the flags (drawn for `--mdp random`).
+fn mdp(args: &TabularArgs) -> Result<FiniteMdp, TabularError> {
+    match args.mdp {
+        MdpChoice::Random => FiniteMdp::random(
+            args.states,
+            args.actions.unwrap_or(3),
+            args.gamma.unwrap_or(0.9),
+            args.concentration,
+            args.noise_std,
+            args.seed,
+        ),
+        MdpChoice::MaxBias => {
+            FiniteMdp::max_bias(args.actions.unwrap_or(10), args.gamma.unwrap_or(0.99))
+        }
+    }
+}
+
+/// Refuses flags whose MDP and runs would not fit in the machine's memory, before any of
+/// it is allocated.
+fn check_memory(args: &TabularArgs, config: &ExperimentConfig) -> anyhow::Result<()> {
+    let (states, actions, episodic) = mdp_shape(args);
+    let need = crate::resources::sum([
+        FiniteMdp::memory_needed(states, actions),
+        config.memory_needed(states, actions, episodic),
+    ]);
+    let what = format!(
+        "opac tabular with {states} states x {actions} actions, {} learners x {} seeds, \
+         {} steps and {} checkpoints a run",
+        config.learners.len(),
+        config.seeds,
+        config.steps,
+        config.checkpoints.min(config.steps).saturating_add(1)
+    );
+    crate::resources::check(&what, need)?;
+    Ok(())
 }
 
 /// Runs `opac tabular`: every learner on the MDP, then the table, JSON or figures.
 pub fn run(args: TabularArgs) -> anyhow::Result<()> {
-    let (mdp, config) = build(&args)?;
-    let q_star = mdp.value_iteration(SOLVER_TOLERANCE)?;
-    let (report, _) = run_experiment(&mdp, &q_star.q, &config)?;
+    let config = experiment(&args)?;
+    check_memory(&args, &config)?;
+    // Drawing a large MDP and value iteration take a while too: one bar for the
+    // backups (cleared when done), one for the updates.
+    let solving = Bar::stderr("backups");
+    solving.stage("drawing the MDP");
+    let mdp = mdp(&args)?;
+    solving.stage("value iteration for Q*");
+    let q_star = mdp.value_iteration_with_progress(SOLVER_TOLERANCE, &solving)?;
+    solving.clear();
+    let bar = Bar::stderr("updates");
+    let (report, _) = run_experiment_with_progress(&mdp, &q_star.q, &config, &bar)?;
+    bar.finish();
     let subtitle = format!(
         "{} MDP, {} seeds",
         match args.mdp {
