@@ -162,6 +162,44 @@ fn tables_curves_and_statistics_match_hand_computation() {
     assert!(matches!(unreadable.progress, Progress::Unreadable(_)));
 }
 
+/// Counts what a progress hook is told.
+#[derive(Default)]
+struct Count {
+    totals: std::sync::Mutex<Vec<u64>>,
+    done: std::sync::atomic::AtomicU64,
+}
+
+impl opac::progress::Progress for Count {
+    fn set_total(&self, total: u64) {
+        self.totals.lock().unwrap().push(total);
+    }
+    fn advance(&self, n: u64) {
+        self.done.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+// The report's bar counts every resample of every bootstrap: a final IQM per algorithm
+// and task, and per pair one probability of improvement per common task plus their
+// average; the numbers are those without a hook.
+#[test]
+fn progress_counts_every_bootstrap_resample() {
+    let s = Scratch::new("report-progress");
+    let (a, b) = synthetic(s.path());
+    // b on T2 finished too, so the pair (a, b) has two common tasks and an average.
+    run(&a, "b", "T2", 5, &[4.0, 8.0, 16.0], true);
+    let count = Count::default();
+    let inv = || scan::inventory(&[a.clone(), b.clone()]).unwrap();
+    let r = analysis::analyse_with_progress(inv(), options(1), &count).unwrap();
+    assert_eq!(r.final_iqm.len(), 4);
+    assert_eq!(r.improvements.len(), 3);
+    let total = (4 + 3) * BOOTSTRAP_REPS as u64;
+    assert_eq!(*count.totals.lock().unwrap(), vec![total]);
+    assert_eq!(count.done.load(std::sync::atomic::Ordering::Relaxed), total);
+    let plain = analysis::analyse(inv(), options(1)).unwrap();
+    assert_eq!(plain.final_iqm, r.final_iqm);
+    assert_eq!(plain.improvements, r.improvements);
+}
+
 #[test]
 fn smoothing_changes_the_curves_not_the_tables() {
     let s = Scratch::new("report-smooth");
@@ -199,6 +237,12 @@ fn the_command_writes_figures_tables_and_notes() {
         &[],
     );
     assert!(o.status.success(), "{}", stderr(&o));
+    // stderr is a pipe here: the notes, and no progress bar or escape code.
+    let err = stderr(&o);
+    assert!(
+        !err.contains('\x1b') && !err.contains('\r') && !err.contains("resamples/s"),
+        "{err:?}"
+    );
     assert!(
         stderr(&o).contains("note: missing: opac/T9/seed-0"),
         "{}",

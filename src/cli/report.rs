@@ -1,8 +1,10 @@
 //! `opac report`: learning curves, Tables 1-3 and few-seed statistics from sweep folders.
 
+use crate::cli::progress::Bar;
 use crate::experiments::plan::{parse_tasks, Variant};
 use crate::experiments::report::{analysis, scan, write, ReportOptions};
 use crate::experiments::stats::Bootstrap;
+use crate::progress::Progress;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -64,7 +66,10 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
             args.dirs
         );
     }
-    let report = analysis::analyse(inventory, options)?;
+    let bar = Bar::stderr("resamples");
+    bar.stage("bootstrap intervals");
+    let report = analysis::analyse_with_progress(inventory, options, &bar)?;
+    bar.finish();
     let written = write::write(&report, &args.out)?;
     for gap in analysis::gaps(&report) {
         eprintln!("note: {gap}");

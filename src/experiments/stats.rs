@@ -9,6 +9,7 @@
 //! linear interpolation between order statistics, and the bootstrap resamples the runs of
 //! each task (stratum) with replacement, independently per task and per algorithm.
 
+use crate::progress::{Progress, Silent};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -203,13 +204,23 @@ impl Bootstrap {
     /// runs with replacement (`rliable`'s `StratifiedBootstrap`). One task is a plain
     /// bootstrap of its runs.
     pub fn iqm(&self, strata: &[Vec<f64>]) -> Result<Interval, StatsError> {
+        self.iqm_with_progress(strata, &Silent)
+    }
+
+    /// [`Bootstrap::iqm`], advancing `progress` by the resamples drawn ([`Bootstrap::reps`]
+    /// in all, every [`PROGRESS_EVERY`]; no `set_total`).
+    pub fn iqm_with_progress(
+        &self,
+        strata: &[Vec<f64>],
+        progress: &dyn Progress,
+    ) -> Result<Interval, StatsError> {
         check_strata(strata)?;
         let flat: Vec<f64> = strata.iter().flatten().copied().collect();
         let estimate = iqm(&flat)?;
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let mut resample = Vec::with_capacity(flat.len());
         let mut samples = Vec::with_capacity(self.reps);
-        for _ in 0..self.reps {
+        for r in 0..self.reps {
             resample.clear();
             for stratum in strata {
                 for _ in 0..stratum.len() {
@@ -217,6 +228,7 @@ impl Bootstrap {
                 }
             }
             samples.push(iqm(&resample)?);
+            self.report(r, progress);
         }
         Ok(self.interval(estimate, samples))
     }
@@ -225,6 +237,17 @@ impl Bootstrap {
     /// from resampling the runs of X and of Y on each task independently (`rliable`'s
     /// `StratifiedIndependentBootstrap`).
     pub fn prob_improvement(&self, x: &[Vec<f64>], y: &[Vec<f64>]) -> Result<Interval, StatsError> {
+        self.prob_improvement_with_progress(x, y, &Silent)
+    }
+
+    /// [`Bootstrap::prob_improvement`], advancing `progress` by the resamples drawn
+    /// ([`Bootstrap::reps`] in all, every [`PROGRESS_EVERY`]; no `set_total`).
+    pub fn prob_improvement_with_progress(
+        &self,
+        x: &[Vec<f64>],
+        y: &[Vec<f64>],
+        progress: &dyn Progress,
+    ) -> Result<Interval, StatsError> {
         check_strata(x)?;
         check_strata(y)?;
         let estimate = prob_improvement_over_tasks(x, y)?;
@@ -236,14 +259,30 @@ impl Bootstrap {
                 .collect()
         };
         let mut samples = Vec::with_capacity(self.reps);
-        for _ in 0..self.reps {
+        for r in 0..self.reps {
             let xs = draw(&mut rng, x);
             let ys = draw(&mut rng, y);
             samples.push(prob_improvement_over_tasks(&xs, &ys)?);
+            self.report(r, progress);
         }
         Ok(self.interval(estimate, samples))
     }
+
+    /// After resample `r` (0-based): advances `progress` every [`PROGRESS_EVERY`]
+    /// resamples and at the last.
+    fn report(&self, r: usize, progress: &dyn Progress) {
+        let done = r + 1;
+        if done % PROGRESS_EVERY == 0 {
+            progress.advance(PROGRESS_EVERY as u64);
+        } else if done == self.reps {
+            progress.advance((done % PROGRESS_EVERY) as u64);
+        }
+    }
 }
+
+/// Resamples between two advances of a progress hook (a resample of a few runs takes
+/// well under a microsecond).
+pub const PROGRESS_EVERY: usize = 256;
 
 fn check_strata(strata: &[Vec<f64>]) -> Result<(), StatsError> {
     if strata.is_empty() {
@@ -338,6 +377,30 @@ mod tests {
         assert_eq!(Bootstrap::new(0, 0.95, 0), Err(StatsError::ZeroReps));
         assert_eq!(Bootstrap::new(10, 1.0, 0), Err(StatsError::Confidence(1.0)));
         assert_eq!(b.iqm(&[vec![]]), Err(StatsError::EmptyStratum(0)));
+    }
+
+    // Every resample is counted once, whether or not the resamples fill the last
+    // reporting interval, and the intervals are those without progress.
+    #[test]
+    fn bootstrap_progress_counts_the_resamples() {
+        use crate::progress::testing::Recorder;
+        let strata = vec![vec![1.0, 5.0, 2.0, 8.0, 3.0], vec![2.0, 4.0]];
+        let other = vec![vec![0.0, 6.0, 2.5], vec![1.0, 3.0, 3.5]];
+        for reps in [1, PROGRESS_EVERY, 3 * PROGRESS_EVERY + 7] {
+            let b = Bootstrap::new(reps, 0.95, 7).unwrap();
+            let rec = Recorder::default();
+            rec.set_total(2 * reps as u64);
+            let i = b.iqm_with_progress(&strata, &rec).unwrap();
+            let p = b
+                .prob_improvement_with_progress(&strata, &other, &rec)
+                .unwrap();
+            assert_eq!(i, b.iqm(&strata).unwrap());
+            assert_eq!(p, b.prob_improvement(&strata, &other).unwrap());
+            let counts = rec.counts();
+            assert_eq!(counts.len(), 1);
+            assert_eq!(counts[0].0, counts[0].1, "{reps} resamples");
+            assert_eq!(counts[0].2, 2 * reps.div_ceil(PROGRESS_EVERY));
+        }
     }
 
     /// Replications of the coverage experiment, samples per replication, bootstrap

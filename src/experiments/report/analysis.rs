@@ -134,6 +134,17 @@ fn eval_curve(run: &Run, smooth: usize) -> Result<Vec<(u64, f64)>, StatsError> {
 
 /// Computes the curves, tables and statistics of the runs found.
 pub fn analyse(inventory: Inventory, options: ReportOptions) -> Result<Report, ReportError> {
+    analyse_with_progress(inventory, options, &crate::progress::Silent)
+}
+
+/// [`analyse`], reporting to `progress` the bootstrap resamples, the work that grows with
+/// `--bootstrap-reps`: a total of [`Bootstrap::reps`](stats::Bootstrap::reps) for every
+/// final-return IQM and every probability of improvement.
+pub fn analyse_with_progress(
+    inventory: Inventory,
+    options: ReportOptions,
+    progress: &dyn crate::progress::Progress,
+) -> Result<Report, ReportError> {
     let tasks: Vec<String> = inventory
         .runs
         .iter()
@@ -155,6 +166,7 @@ pub fn analyse(inventory: Inventory, options: ReportOptions) -> Result<Report, R
     let mut max_returns = Vec::new();
     let mut finals: BTreeMap<(String, String), Vec<f64>> = BTreeMap::new();
     let mut final_iqm = Vec::new();
+    let mut final_order = Vec::new();
     for task in &tasks {
         for label in &labels {
             let runs = group(label, task);
@@ -188,19 +200,17 @@ pub fn analyse(inventory: Inventory, options: ReportOptions) -> Result<Report, R
                 .iter()
                 .map(|r| r.eval.last().expect("has evaluations").mean)
                 .collect();
-            final_iqm.push(FinalIqm {
-                label: label.clone(),
-                task: task.clone(),
-                seeds: last.len(),
-                iqm: options.bootstrap.iqm(std::slice::from_ref(&last))?,
-            });
+            final_order.push((label.clone(), task.clone()));
             finals.insert((label.clone(), task.clone()), last);
         }
     }
-    let mut improvements = Vec::new();
-    // One order per pair, the earlier label first: P(Y > X) = 1 - P(X > Y).
-    for (i, x) in labels.iter().enumerate() {
-        for y in &labels[i + 1..] {
+    // One order per pair, the earlier label first: P(Y > X) = 1 - P(X > Y); each pair
+    // over the tasks both finished runs on.
+    let pairs: Vec<(&String, &String, Vec<String>)> = labels
+        .iter()
+        .enumerate()
+        .flat_map(|(i, x)| labels[i + 1..].iter().map(move |y| (x, y)))
+        .map(|(x, y)| {
             let common: Vec<String> = tasks
                 .iter()
                 .filter(|t| {
@@ -209,38 +219,66 @@ pub fn analyse(inventory: Inventory, options: ReportOptions) -> Result<Report, R
                 })
                 .cloned()
                 .collect();
-            if common.is_empty() {
-                continue;
-            }
-            let scores = |label: &String, tasks: &[String]| -> Vec<Vec<f64>> {
-                tasks
-                    .iter()
-                    .map(|t| finals[&(label.clone(), t.clone())].clone())
-                    .collect()
-            };
-            for t in &common {
-                let one = std::slice::from_ref(t);
-                improvements.push(Improvement {
-                    x: x.clone(),
-                    y: y.clone(),
-                    task: Some(t.clone()),
-                    tasks: one.to_vec(),
-                    p: options
-                        .bootstrap
-                        .prob_improvement(&scores(x, one), &scores(y, one))?,
-                });
-            }
-            if common.len() > 1 {
-                improvements.push(Improvement {
-                    x: x.clone(),
-                    y: y.clone(),
-                    task: None,
-                    tasks: common.clone(),
-                    p: options
-                        .bootstrap
-                        .prob_improvement(&scores(x, &common), &scores(y, &common))?,
-                });
-            }
+            (x, y, common)
+        })
+        .filter(|(_, _, common)| !common.is_empty())
+        .collect();
+    // The bootstraps come last, once their number (and so the bar's length) is known:
+    // one per final IQM, and per pair one per task and the average over several.
+    let bootstraps = final_order.len()
+        + pairs
+            .iter()
+            .map(|(_, _, c)| c.len() + usize::from(c.len() > 1))
+            .sum::<usize>();
+    progress.set_total(crate::resources::mul(
+        bootstraps as u64,
+        options.bootstrap.reps() as u64,
+    ));
+    for (label, task) in final_order {
+        let last = &finals[&(label.clone(), task.clone())];
+        final_iqm.push(FinalIqm {
+            iqm: options
+                .bootstrap
+                .iqm_with_progress(std::slice::from_ref(last), progress)?,
+            seeds: last.len(),
+            label,
+            task,
+        });
+    }
+    let scores = |label: &String, tasks: &[String]| -> Vec<Vec<f64>> {
+        tasks
+            .iter()
+            .map(|t| finals[&(label.clone(), t.clone())].clone())
+            .collect()
+    };
+    let mut improvements = Vec::new();
+    for (x, y, common) in pairs {
+        for t in &common {
+            let one = std::slice::from_ref(t);
+            improvements.push(Improvement {
+                x: x.clone(),
+                y: y.clone(),
+                task: Some(t.clone()),
+                tasks: one.to_vec(),
+                p: options.bootstrap.prob_improvement_with_progress(
+                    &scores(x, one),
+                    &scores(y, one),
+                    progress,
+                )?,
+            });
+        }
+        if common.len() > 1 {
+            improvements.push(Improvement {
+                x: x.clone(),
+                y: y.clone(),
+                task: None,
+                p: options.bootstrap.prob_improvement_with_progress(
+                    &scores(x, &common),
+                    &scores(y, &common),
+                    progress,
+                )?,
+                tasks: common,
+            });
         }
     }
     Ok(Report {
