@@ -97,7 +97,7 @@ pub enum ParamError {
     #[error("the law's scale parameter must be a positive finite number, at most 1e300, got {0}")]
     LawScale(f64),
     /// A parameter larger in magnitude than [`MAX_MAGNITUDE`].
-    #[error("{what} must be at most 1e300 in magnitude, so that the closed forms' sums and integration ranges stay finite; got {got}")]
+    #[error("{what} must be at most 1e300 in magnitude, so that the closed forms' sums and integration ranges stay finite; got {got:e}")]
     TooLarge {
         /// Which parameter.
         what: &'static str,
