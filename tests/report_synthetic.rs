@@ -389,6 +389,17 @@ fn bad_input_is_refused_with_a_message() {
             ],
             "at least one resample",
         ),
+        (
+            vec![
+                "report",
+                empty.to_str().unwrap(),
+                "--out",
+                out_s,
+                "--bootstrap-reps",
+                "18446744073709551615",
+            ],
+            "needs about 1.6e4 PiB of memory, but this machine has ",
+        ),
     ];
     for (args, want) in cases {
         let o = opac(&args, &[]);

@@ -44,6 +44,12 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     if args.smooth == 0 {
         anyhow::bail!("--smooth must be at least 1 (1 draws the curves unsmoothed)");
     }
+    // Each interval sorts its resamples' statistics, 8 bytes each: refused before
+    // allocating (a huge --bootstrap-reps overflowed the vector's capacity).
+    crate::resources::check(
+        &format!("--bootstrap-reps {}", args.bootstrap_reps),
+        crate::resources::mul(args.bootstrap_reps as u64, 8),
+    )?;
     let options = ReportOptions {
         smooth: args.smooth,
         bootstrap: Bootstrap::new(args.bootstrap_reps, args.confidence, args.bootstrap_seed)?,
