@@ -220,7 +220,7 @@ pub fn run_learner(
 const PROGRESS_EVERY: usize = 1 << 14;
 
 /// [`run_learner`], advancing `progress` by the updates made (every
-/// [`PROGRESS_EVERY`] and at the end, `config.steps` in all; no `set_total`).
+/// 16384 steps and at the end, `config.steps` in all; no `set_total`).
 pub fn run_learner_with_progress(
     mdp: &FiniteMdp,
     q_star: &Array2<f64>,
