@@ -1,8 +1,10 @@
 //! `opac report`: learning curves, Tables 1-3 and few-seed statistics from sweep folders.
 
+use crate::cli::progress::Bar;
 use crate::experiments::plan::{parse_tasks, Variant};
 use crate::experiments::report::{analysis, scan, write, ReportOptions};
 use crate::experiments::stats::Bootstrap;
+use crate::progress::Progress;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -42,6 +44,12 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     if args.smooth == 0 {
         anyhow::bail!("--smooth must be at least 1 (1 draws the curves unsmoothed)");
     }
+    // Each interval sorts its resamples' statistics, 8 bytes each: refused before
+    // allocating (a huge --bootstrap-reps overflowed the vector's capacity).
+    crate::resources::check(
+        &format!("--bootstrap-reps {}", args.bootstrap_reps),
+        crate::resources::mul(args.bootstrap_reps as u64, 8),
+    )?;
     let options = ReportOptions {
         smooth: args.smooth,
         bootstrap: Bootstrap::new(args.bootstrap_reps, args.confidence, args.bootstrap_seed)?,
@@ -64,7 +72,10 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
             args.dirs
         );
     }
-    let report = analysis::analyse(inventory, options)?;
+    let bar = Bar::stderr("resamples");
+    bar.stage("bootstrap intervals");
+    let report = analysis::analyse_with_progress(inventory, options, &bar)?;
+    bar.finish();
     let written = write::write(&report, &args.out)?;
     for gap in analysis::gaps(&report) {
         eprintln!("note: {gap}");
