@@ -342,9 +342,22 @@ pub struct EvalArgs {
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
     let cfg = RunConfig::read(&args.run)?;
     set_threads(cfg.threads)?;
-    let (step, e) = evaluate_run(&args.run, args.episodes, args.seed, !args.quiet)
+    let bar = if args.quiet {
+        None
+    } else {
+        Some(crate::cli::progress::Bar::stderr("episodes"))
+    };
+    let silent = crate::progress::Silent;
+    let progress: &dyn crate::progress::Progress = match &bar {
+        Some(b) => b,
+        None => &silent,
+    };
+    let (step, e) = evaluate_run(&args.run, args.episodes, args.seed, progress)
         .map_err(flagged)
         .with_context(|| format!("evaluating {}", args.run.display()))?;
+    if let Some(b) = &bar {
+        b.clear();
+    }
     println!(
         "{} on {} at step {step}: mean {:.3} std {:.3} over {} episodes (min {:.3}, max {:.3})",
         cfg.spec.algo, cfg.env, e.mean, e.std, args.episodes, e.min, e.max

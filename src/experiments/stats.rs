@@ -272,7 +272,7 @@ impl Bootstrap {
     /// resamples and at the last.
     fn report(&self, r: usize, progress: &dyn Progress) {
         let done = r + 1;
-        if done % PROGRESS_EVERY == 0 {
+        if done.is_multiple_of(PROGRESS_EVERY) {
             progress.advance(PROGRESS_EVERY as u64);
         } else if done == self.reps {
             progress.advance((done % PROGRESS_EVERY) as u64);

@@ -608,11 +608,7 @@ impl Trainer {
 
 /// A bar on stderr counting `total` `unit`s with their rate and the time left, when
 /// `enabled`; indicatif draws nothing where stderr is not a terminal.
-pub(crate) fn progress_bar(
-    enabled: bool,
-    total: u64,
-    unit: &'static str,
-) -> Option<indicatif::ProgressBar> {
+fn progress_bar(enabled: bool, total: u64, unit: &'static str) -> Option<indicatif::ProgressBar> {
     enabled.then(|| {
         let b = indicatif::ProgressBar::new(total);
         let template = format!("{{bar:30}} {{pos}}/{{len}} {unit}  {{rate}}  ETA {{eta}}  {{msg}}");
@@ -659,13 +655,12 @@ fn plot_curve(out: &Path, title: &str) -> Result<(), TrainError> {
 
 /// Loads the policy of a saved run (its last checkpoint's networks, not its replay
 /// buffer) and evaluates it over `episodes` episodes seeded from `seed` (the run's own
-/// seed by default), with a progress bar on stderr when `progress` and stderr is a
-/// terminal.
+/// seed by default), counting the episodes on `progress`.
 pub fn evaluate_run(
     dir: &Path,
     episodes: usize,
     seed: Option<u64>,
-    progress: bool,
+    progress: &dyn crate::progress::Progress,
 ) -> Result<(usize, EvalStats), TrainError> {
     if episodes == 0 {
         return Err(TrainError::Zero { what: "episodes" });
@@ -677,14 +672,9 @@ pub fn evaluate_run(
     check_memory(&cfg, env.as_ref(), false, episodes)?;
     let mut engine = build_engine(&cfg, env.as_ref())?;
     let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
-    let bar = progress_bar(progress, episodes as u64, "episodes");
+    progress.set_total(episodes as u64);
     let stats = evaluate_with_progress(&engine, env.as_mut(), episodes, seed, &mut || {
-        if let Some(b) = &bar {
-            b.inc(1)
-        }
+        progress.advance(1)
     })?;
-    if let Some(b) = bar {
-        b.finish_and_clear();
-    }
     Ok((step, stats))
 }
