@@ -233,11 +233,14 @@ fn stored_physics_states_match_their_observations_and_survive_a_checkpoint() {
         }
     };
     check(t.replay(), 300);
+    // The trainer holds its folder; it lets go as a killed one would.
+    let before = t.replay().clone();
+    drop(t);
     let resumed = Trainer::resume(&out).unwrap();
     assert_eq!(resumed.step(), 250);
     check(resumed.replay(), 250);
     for i in 0..250 {
-        assert_eq!(resumed.replay().phys_state(i), t.replay().phys_state(i));
+        assert_eq!(resumed.replay().phys_state(i), before.phys_state(i));
     }
     std::fs::remove_dir_all(&out).unwrap();
 }
