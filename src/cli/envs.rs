@@ -4,11 +4,11 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
+use anyhow::{anyhow, Context};
 use clap::{ArgGroup, Args};
-use serde::Deserialize;
 use serde_json::{json, Value};
 
+use crate::envs::files::{parse_actions, parse_state};
 use crate::envs::{make, Env, EnvSpec, Info, PhysState, TASKS};
 
 /// Flags of `opac envs`.
@@ -94,27 +94,10 @@ fn action_bounds(spec: &EnvSpec) -> String {
     }
 }
 
-/// `STATE.json`; unknown keys are refused so that a typo does not pass silently.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct StateFile {
-    qpos: Vec<f64>,
-    qvel: Vec<f64>,
-}
-
 fn read_state(path: &Path) -> anyhow::Result<PhysState> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading the state file {}", path.display()))?;
-    let state: StateFile = serde_json::from_str(&text).with_context(|| {
-        format!(
-            "{} is not a state: expected {{\"qpos\": [numbers], \"qvel\": [numbers]}}",
-            path.display()
-        )
-    })?;
-    Ok(PhysState {
-        qpos: state.qpos,
-        qvel: state.qvel,
-    })
+    parse_state(&text).map_err(|e| anyhow!("{} {e}", path.display()))
 }
 
 /// Reads every action and checks it against the task before anything is stepped, so a
@@ -122,46 +105,7 @@ fn read_state(path: &Path) -> anyhow::Result<PhysState> {
 fn read_actions(path: &Path, spec: &EnvSpec) -> anyhow::Result<Vec<Vec<f64>>> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading the actions file {}", path.display()))?;
-    let mut actions = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let row = i + 1;
-        if line.trim().is_empty() {
-            bail!("{} row {row} is empty", path.display());
-        }
-        let mut action = Vec::with_capacity(spec.act_dim);
-        for (j, field) in line.split(',').enumerate() {
-            let value: f64 = field.trim().parse().map_err(|_| {
-                anyhow::anyhow!(
-                    "{} row {row} column {}: '{}' is not a number",
-                    path.display(),
-                    j + 1,
-                    field.trim()
-                )
-            })?;
-            if !value.is_finite() {
-                bail!(
-                    "{} row {row} column {}: {value} is not finite",
-                    path.display(),
-                    j + 1
-                );
-            }
-            action.push(value);
-        }
-        if action.len() != spec.act_dim {
-            bail!(
-                "{} row {row} has {} entries, {} takes {}",
-                path.display(),
-                action.len(),
-                spec.name,
-                spec.act_dim
-            );
-        }
-        actions.push(action);
-    }
-    if actions.is_empty() {
-        bail!("{} holds no actions", path.display());
-    }
-    Ok(actions)
+    parse_actions(&text, spec).map_err(|e| anyhow!("{} {e}", path.display()))
 }
 
 /// Gymnasium's info dict, its keys in Gymnasium's order: array-valued terms, which

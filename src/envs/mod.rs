@@ -7,9 +7,11 @@
 //! measurement of Figure 2 needs to roll out from a replayed state.
 //!
 //! [`api`] is the interface ([`Env`] and its types); [`toy`] and `mujoco` implement it;
-//! [`make`] builds a task by name.
+//! [`make`] builds a task by name; [`files`] parses the state and actions files of
+//! `opac rollout`.
 
 pub mod api;
+pub mod files;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod toy;
