@@ -273,8 +273,8 @@ impl BiasConfig {
     }
 }
 
-/// Everything a run needs, as `config.json` stores it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Everything a run needs, as `config.json` stores it (read by [`RunConfig::read`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunConfig {
     /// The task, by Gymnasium id.
     pub env: String,
@@ -300,8 +300,41 @@ pub struct RunConfig {
     /// The version of the crate that made the run.
     pub crate_version: String,
     /// Figure 2's bias measurement (`bias.csv`), when asked for.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub bias: Option<BiasConfig>,
+}
+
+/// `config.json`'s settings beside the [`Spec`]. [`RunConfig::read`] reads them and the
+/// spec in two passes over the text, each skipping the keys it does not know, where one
+/// reader with the spec flattened in would first copy every key's value it does not
+/// itself know into an untyped tree: up to 64 bytes per byte of the file.
+#[derive(Deserialize)]
+struct RunSettings {
+    env: String,
+    seed: u64,
+    steps: usize,
+    eval_every: usize,
+    eval_episodes: usize,
+    checkpoint_every: usize,
+    log_every: usize,
+    threads: usize,
+    store_states: bool,
+    crate_version: String,
+    #[serde(default)]
+    bias: Option<BiasConfig>,
+}
+
+/// `text` where it is a JSON object (blanks before it allowed): the derived readers
+/// also take an array of a struct's fields in order, which no writer writes.
+fn json_object<'t>(path: &Path, text: &'t str) -> Result<&'t str, RunFolderError> {
+    if text
+        .trim_start_matches([' ', '\t', '\n', '\r'])
+        .starts_with('{')
+    {
+        Ok(text)
+    } else {
+        Err(RunFolderError::malformed(path, "not a JSON object"))
+    }
 }
 
 impl RunConfig {
@@ -340,7 +373,24 @@ impl RunConfig {
     pub fn read(dir: &Path) -> Result<RunConfig, RunFolderError> {
         let path = dir.join(CONFIG);
         let text = read_optional(&path)?.ok_or_else(|| RunFolderError::NoRun(dir.to_path_buf()))?;
-        serde_json::from_str(&text).map_err(|e| RunFolderError::malformed(&path, e.to_string()))
+        let text = json_object(&path, &text)?;
+        let malformed = |e: serde_json::Error| RunFolderError::malformed(&path, e.to_string());
+        let s: RunSettings = serde_json::from_str(text).map_err(malformed)?;
+        let spec: Spec = serde_json::from_str(text).map_err(malformed)?;
+        Ok(RunConfig {
+            env: s.env,
+            seed: s.seed,
+            steps: s.steps,
+            eval_every: s.eval_every,
+            eval_episodes: s.eval_episodes,
+            checkpoint_every: s.checkpoint_every,
+            log_every: s.log_every,
+            threads: s.threads,
+            store_states: s.store_states,
+            spec,
+            crate_version: s.crate_version,
+            bias: s.bias,
+        })
     }
 
     /// Writes `dir/config.json`, atomically.
@@ -370,17 +420,14 @@ pub struct RunIdentity {
 
 impl RunIdentity {
     /// Reads the identity from `dir/config.json`, `None` where the file does not exist.
+    /// It reads the file as [`RunConfig::read`] does (the other keys skipped, not built),
+    /// so that every config the trainer takes gives the identity it runs with.
     pub fn read(dir: &Path) -> Result<Option<RunIdentity>, RunFolderError> {
         let path = dir.join(CONFIG);
         let Some(text) = read_optional(&path)? else {
             return Ok(None);
         };
-        let value: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| RunFolderError::malformed(&path, e.to_string()))?;
-        if !value.is_object() {
-            return Err(RunFolderError::malformed(&path, "not a JSON object"));
-        }
-        serde_json::from_value(value)
+        serde_json::from_str(json_object(&path, &text)?)
             .map(Some)
             .map_err(|e| RunFolderError::malformed(&path, e.to_string()))
     }
@@ -739,7 +786,8 @@ pub fn truncate_log(dir: &Path, file: &str, step: u64) -> Result<(), RunFolderEr
             || line
                 .split(',')
                 .next()
-                .and_then(|s| s.parse::<u64>().ok())
+                // Trimmed, as the rows' readers read it.
+                .and_then(|s| s.trim().parse::<u64>().ok())
                 .is_some_and(|s| s <= step);
         if keep {
             out.push_str(line);
@@ -907,6 +955,35 @@ mod tests {
     }
 
     #[test]
+    fn configs_are_objects_and_their_identity_is_the_one_the_trainer_reads() {
+        let dir = scratch("config");
+        let mut cfg = RunConfig::new("A-v0", Spec::preset(crate::agents::spec::Algo::Sac), 3, 9);
+        cfg.bias = Some(BiasConfig::new(4));
+        cfg.write(&dir).unwrap();
+        assert_eq!(RunConfig::read(&dir).unwrap(), cfg);
+        // A key no reader knows, holding what serde_json's tree cannot (a number past
+        // f64), is skipped by both.
+        let text = std::fs::read_to_string(dir.join(CONFIG)).unwrap();
+        let odd = text.replacen('{', r#"{"notes": [1e400, [[[]]]],"#, 1);
+        std::fs::write(dir.join(CONFIG), odd).unwrap();
+        assert_eq!(RunConfig::read(&dir).unwrap(), cfg);
+        let id = RunIdentity::read(&dir).unwrap().unwrap();
+        assert_eq!(
+            (id.env.as_deref(), id.seed, id.steps),
+            (Some("A-v0"), Some(3), Some(9))
+        );
+        // The derived readers would take the fields as an array.
+        std::fs::write(dir.join(CONFIG), r#"["A-v0", 3]"#).unwrap();
+        for e in [
+            RunConfig::read(&dir).unwrap_err(),
+            RunIdentity::read(&dir).unwrap_err(),
+        ] {
+            assert!(e.to_string().ends_with("not a JSON object"), "{e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn status_is_written_as_the_contract_spells_it() {
         let dir = scratch("status");
         let s = Status {
@@ -1000,6 +1077,10 @@ mod tests {
             std::fs::read_to_string(dir.join(TRAIN)).unwrap(),
             "step,critic_loss,actor_loss,alpha,mean_q,entropy\n1000,0.5,NaN,0.25,-3,1.5\n"
         );
+        // A step with blanks around it is the step the readers read.
+        std::fs::write(dir.join(TRAIN), text.replace("\n2000,", "\n 2000 ,")).unwrap();
+        truncate_log(&dir, TRAIN, 2000).unwrap();
+        assert_eq!(read_log::<TrainRow>(&dir).unwrap().len(), 2);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
