@@ -69,3 +69,32 @@ pub fn reset_peak() -> i64 {
 pub fn installed() -> bool {
     SEEN.load(Relaxed)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    // The library's unit tests run on the counting allocator, so that this one can.
+    #[global_allocator]
+    static ALLOCATOR: Counting = Counting;
+
+    #[test]
+    fn the_peak_is_the_most_held_at_once_since_the_reset() {
+        // Far more than the other unit tests, running beside this one, hold at once;
+        // zeroed, so the pages are never touched.
+        const BIG: i64 = 256 << 20;
+        let before = reset_peak();
+        let held = vec![0u8; BIG as usize];
+        let peak = peak_live_bytes() - before;
+        drop(held);
+        assert!(installed());
+        // Other tests may free meanwhile, so less than all of it is enough.
+        assert!(peak >= BIG / 4 * 3, "peak {peak} B while {BIG} B were held");
+        // Freed before the reset, the block no longer counts.
+        let now = reset_peak();
+        assert!(
+            peak_live_bytes() - now < BIG / 2,
+            "the reset kept the old peak"
+        );
+    }
+}
