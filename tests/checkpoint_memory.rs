@@ -1,7 +1,8 @@
 //! What a checkpoint costs in memory beyond what the run holds: writing streams the
 //! replay buffer to the file, resuming reads it straight into the buffer, and loading the
 //! networks for `opac eval` reads no replay at all. Measured with the counting allocator
-//! (this binary's one test, so no other test's allocations mix into the peak).
+//! (its tests one at a time, so no other test's allocations mix into a peak); and
+//! the engine's memory estimate, which runs are refused by, against the peak it covers.
 
 use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::checkpoint;
@@ -13,6 +14,9 @@ use rand_chacha::ChaCha8Rng;
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
+
+/// The tests run one at a time, so that one's allocations never count in another's peak.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 const SEED: u64 = 13;
 /// Hopper-v5's sizes, with its physics state stored: 202 bytes a transition.
@@ -53,6 +57,7 @@ fn filled_replay() -> ReplayBuffer {
 
 #[test]
 fn checkpoints_stream_and_eval_reads_no_replay() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = std::env::temp_dir().join(format!("opac-ckmem-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let saved_engine = engine(SEED);
@@ -111,4 +116,37 @@ fn checkpoints_stream_and_eval_reads_no_replay() {
         assert_eq!(a.as_vec(), b.as_vec(), "{name}");
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// [`Engine::memory_estimate`] against the heap an engine holds through its first
+/// updates (the actor's included, policy delay 2): the estimate covers the peak and is
+/// not far above it.
+#[test]
+fn the_engines_memory_estimate_covers_its_peak() {
+    use opac::agents::measure::bench::random_replay;
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let (low, high) = ([-1.0; ACT], [1.0; ACT]);
+    let mut rng = ChaCha8Rng::seed_from_u64(SEED);
+    let replay = random_replay(2_000, OBS, &low, &high, &mut rng);
+    for algo in Algo::ALL {
+        let mut spec = Spec::preset(algo);
+        spec.hidden = vec![128, 128];
+        let batch = replay.sample(spec.batch_size, &mut rng);
+        let estimate = Engine::memory_estimate(&spec, OBS, ACT) as i64;
+        let before = reset_peak();
+        let mut e = Engine::new(spec, OBS, &low, &high, SEED).unwrap();
+        for _ in 0..4 {
+            e.update(&batch).unwrap();
+        }
+        let peak = peak_live_bytes() - before;
+        println!("{algo}: peak {peak} bytes, estimate {estimate}");
+        assert!(
+            peak <= estimate,
+            "{algo}: peak {peak} above the estimate {estimate}"
+        );
+        assert!(
+            estimate <= 3 * peak,
+            "{algo}: estimate {estimate} over 3 x the peak {peak}"
+        );
+    }
 }

@@ -225,7 +225,8 @@ impl Engine {
     /// built (saturating, so that no spec overflows it): every network's parameters
     /// with, for the trained ones, their gradients and Adam's two moments; the target
     /// networks and TADD's `K` snapshots of each critic past the second; and the
-    /// activations of one batch through each network, forward and backward.
+    /// activations of one batch through each network, forward and backward (four floats
+    /// a unit a row: the output, its activation and both gradients).
     pub fn memory_estimate(spec: &Spec, obs_dim: usize, act_dim: usize) -> u64 {
         use crate::resources::{mul, sum};
         let layers = |sizes: &[usize]| {
@@ -258,10 +259,11 @@ impl Engine {
             mul(critic, snapshots),
         ]);
         let width = sum(q.iter().map(|&w| w as u64));
-        // Forward and backward, through the critics, their targets and the actor.
+        // Through the critics, their targets and the actor: each layer's output, its
+        // activation and their gradients (measured in tests/checkpoint_memory.rs).
         let activations = mul(
             mul(spec.batch_size as u64, width),
-            mul(sum([mul(2, m), 2]), 2),
+            mul(sum([mul(2, m), 2]), 4),
         );
         mul(sum([floats, activations]), 4)
     }
