@@ -172,24 +172,47 @@ fn double_q_evaluates_the_other_tables_argmax() {
         seen[i] = true;
         // i = A: a* = 1, Q^B(1, 1) = 3; i = B: a* = 2, Q^A(1, 2) = 2.
         let v = if i == 0 { 3.0 } else { 2.0 };
-        assert_abs_diff_eq!(info.target, 1.0 + GAMMA * v, epsilon = 1e-12);
-        assert_abs_diff_eq!(l.tables.q()[[0, 0, 1 - i]], HERE[1 - i], epsilon = 0.0);
+        let y = 1.0 + GAMMA * v;
+        assert_abs_diff_eq!(info.target, y, epsilon = 1e-12);
+        // The table that chose a* moves toward y; the one that evaluated it stays.
+        let q0 = HERE[i];
+        assert_abs_diff_eq!(
+            l.tables.q()[[0, 0, i]],
+            q0 + alpha1() * (y - q0),
+            epsilon = 1e-12
+        );
+        assert_eq!(l.tables.counts()[[0, 0, i]], 1);
+        assert_eq!(l.tables.q()[[0, 0, 1 - i]], HERE[1 - i]);
+        assert_eq!(l.tables.counts()[[0, 0, 1 - i]], 0);
     }
     assert_eq!(seen, [true, true]);
 }
 
+// Next-state values for Maxmin, chosen so that its target differs from every other
+// rule's: the min over tables per action is [0, 1, 2], whose max (2, at action 2) is
+// neither the clipped rule at argmax Q^A (min(5, 1, 4) = 1, at action 1), nor the mst
+// there (mst(5, 1, 4) = 4), nor the max of any one table (5, 100, 4).
+const MAXMIN_NEXT: [[f64; 3]; 3] = [[1.0, 5.0, 2.0], [0.0, 1.0, 100.0], [0.0, 4.0, 3.0]];
+
 #[test]
 fn maxmin_takes_the_max_over_actions_of_the_min_over_tables() {
-    let mut l = MaxminQ::new(tables(&NEXT, &HERE)).unwrap();
-    let info = l.update(&T, &mut rng_for(1, 1));
-    // min over tables per action: [0, 3, -1]; max = 3.
-    assert_abs_diff_eq!(info.target, 1.0 + GAMMA * 3.0, epsilon = 1e-12);
-    let i = info.table.unwrap();
-    for (j, &q0) in HERE.iter().enumerate() {
-        if j != i {
-            assert_eq!(l.tables.q()[[0, 0, j]], q0);
+    let mut seen = [false; 3];
+    for seed in 0..40 {
+        let mut l = MaxminQ::new(tables(&MAXMIN_NEXT, &HERE)).unwrap();
+        let info = l.update(&T, &mut rng_for(seed, 1));
+        // max_a min_k Q^k(1, a) = max(0, 1, 2) = 2.
+        let y = 1.0 + GAMMA * 2.0;
+        assert_abs_diff_eq!(info.target, y, epsilon = 1e-12);
+        // One table, drawn uniformly, moves toward y; the others stay.
+        let i = info.table.unwrap();
+        seen[i] = true;
+        for (j, &q0) in HERE.iter().enumerate() {
+            let expected = if j == i { q0 + alpha1() * (y - q0) } else { q0 };
+            assert_abs_diff_eq!(l.tables.q()[[0, 0, j]], expected, epsilon = 1e-12);
+            assert_eq!(l.tables.counts()[[0, 0, j]], u32::from(j == i));
         }
     }
+    assert_eq!(seen, [true; 3], "every table gets picked");
 }
 
 #[test]
