@@ -79,20 +79,42 @@ fn same_seed_same_start_other_seed_other_start() {
     }
 }
 
-/// Number of resets per task in the noise-law test.
-const NOISE_RESETS: usize = 2000;
+/// Number of resets per task in the noise-law test. InvertedPendulum, the smallest
+/// model (2 qpos, 2 qvel), gives n = 8000 deviations per check, where the relative
+/// standard error of a uniform law's sample standard deviation is sqrt(0.8 / 4n) = 0.5%:
+/// a 5% error in its scale is 10 standard errors off and fails (miss probability below
+/// 1e-6).
+const NOISE_RESETS: usize = 4000;
 /// Seed of the noise-law test.
 const NOISE_SEED: u64 = 11;
 /// Allowed error of the sample mean and standard deviation, in standard errors; five of
-/// them: a false alarm has probability below 1e-6 for each check.
+/// them: a false alarm has probability below 1e-6 for each of the 24 checks.
 const NOISE_SIGMAS: f64 = 5.0;
+/// Excess-free kurtosis of the two noise laws, which set the standard error of a sample
+/// standard deviation: 9/5 for the uniform law, 3 for the normal.
+const KURTOSIS_UNIFORM: f64 = 1.8;
+const KURTOSIS_NORMAL: f64 = 3.0;
+
+/// Gymnasium 1.4.0's `reset_noise_scale` defaults of the v5 tasks, written out here so
+/// that a wrong scale in `Task::reset_noise_scale` is caught, not compared with itself.
+fn gymnasium_reset_noise_scale(task: Task) -> f64 {
+    match task {
+        Task::InvertedPendulum => 0.01,
+        Task::Hopper => 5e-3,
+        Task::Walker2d => 5e-3,
+        Task::HalfCheetah => 0.1,
+        Task::Ant => 0.1,
+        Task::Humanoid => 1e-2,
+    }
+}
 
 #[test]
 fn reset_noise_has_each_tasks_law_and_scale() {
     for task in Task::ALL {
         let mut env = MujocoEnv::new(task).unwrap();
         let init = env.state();
-        let scale = task.reset_noise_scale();
+        let scale = gymnasium_reset_noise_scale(task);
+        assert_eq!(task.reset_noise_scale(), scale, "{task:?}");
         let mut obs = vec![0.0; task.obs_dim()];
         env.reset(Some(NOISE_SEED), &mut obs);
         let (mut pos_dev, mut vel_dev) = (Vec::new(), Vec::new());
@@ -108,34 +130,45 @@ fn reset_noise_has_each_tasks_law_and_scale() {
             pos_dev.iter().all(|d| d.abs() <= scale),
             "{task:?} qpos bound"
         );
-        check_std(task, "qpos", &pos_dev, scale / 3f64.sqrt());
+        check_std(
+            task,
+            "qpos",
+            &pos_dev,
+            scale / 3f64.sqrt(),
+            KURTOSIS_UNIFORM,
+        );
         match task.qvel_noise() {
             Noise::Uniform => {
                 assert!(
                     vel_dev.iter().all(|d| d.abs() <= scale),
                     "{task:?} qvel bound"
                 );
-                check_std(task, "qvel", &vel_dev, scale / 3f64.sqrt());
+                check_std(
+                    task,
+                    "qvel",
+                    &vel_dev,
+                    scale / 3f64.sqrt(),
+                    KURTOSIS_UNIFORM,
+                );
             }
             Noise::Normal => {
                 // A normal law exceeds the uniform bound often (P(|z| > 1) = 0.32).
                 assert!(vel_dev.iter().any(|d| d.abs() > scale), "{task:?} qvel law");
-                check_std(task, "qvel", &vel_dev, scale);
+                check_std(task, "qvel", &vel_dev, scale, KURTOSIS_NORMAL);
             }
         }
     }
 }
 
-fn check_std(task: Task, what: &str, x: &[f64], want: f64) {
+fn check_std(task: Task, what: &str, x: &[f64], want: f64, kurtosis: f64) {
     let n = x.len() as f64;
     let mean = x.iter().sum::<f64>() / n;
     let std = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    // Relative standard error of a sample standard deviation: sqrt((kurtosis - 1) / 4n),
-    // 1/sqrt(2n) for the normal law (kurtosis 3), less for the uniform (1.8).
-    let tolerance = NOISE_SIGMAS / (2.0 * n).sqrt();
+    // Relative standard error of a sample standard deviation: sqrt((kurtosis - 1) / 4n).
+    let tolerance = NOISE_SIGMAS * ((kurtosis - 1.0) / (4.0 * n)).sqrt();
     assert!(
         (std / want - 1.0).abs() < tolerance,
-        "{task:?} {what}: std {std:e}, want {want:e} (n = {n})"
+        "{task:?} {what}: std {std:e}, want {want:e} (n = {n}, tolerance {tolerance:.4})"
     );
     assert!(
         mean.abs() < NOISE_SIGMAS * want / n.sqrt(),
