@@ -403,20 +403,41 @@ mod tests {
         }
     }
 
+    // The ends of an interval are the (1 - c) / 2 and (1 + c) / 2 quantiles of the
+    // resample statistics: of the statistics 0, 1, ..., 1000 (given unsorted), a 95%
+    // interval is [25, 975]. The slip `tail = 1 - c` would give [50, 950], a 90% one.
+    #[test]
+    fn interval_ends_are_the_two_tail_quantiles() {
+        let statistics: Vec<f64> = (0..=1000).rev().map(f64::from).collect();
+        for (confidence, low, high) in
+            [(0.95, 25.0, 975.0), (0.9, 50.0, 950.0), (0.5, 250.0, 750.0)]
+        {
+            let b = Bootstrap::new(statistics.len(), confidence, 0).unwrap();
+            let i = b.interval(500.0, statistics.clone());
+            assert_eq!(i.estimate, 500.0);
+            assert_abs_diff_eq!(i.low, low, epsilon = 1e-9);
+            assert_abs_diff_eq!(i.high, high, epsilon = 1e-9);
+        }
+    }
+
     /// Replications of the coverage experiment, samples per replication, bootstrap
     /// resamples, confidence level and seed of the experiment below.
-    const COVERAGE_REPLICATIONS: usize = 200;
+    const COVERAGE_REPLICATIONS: usize = 2000;
     const COVERAGE_N: usize = 30;
     const COVERAGE_REPS: usize = 400;
     const COVERAGE_CONFIDENCE: f64 = 0.95;
     const COVERAGE_SEED: u64 = 2021;
+    /// The accepted coverage. Measured over 10 seeds of 1,000 replications of this design:
+    /// 0.926 to 0.949 (mean 0.942; the percentile bootstrap covers a little less than
+    /// nominal at n = 30), and 0.874 to 0.906 (mean 0.896) with the slip `tail = 1 - c`,
+    /// which makes a 90% interval. At 2,000 replications the binomial standard error is
+    /// 0.0053, so the band's ends lie 4.4 of them from each mean: a correct interval fails,
+    /// or the slip passes, with probability about 1e-5; a 99% interval (coverage about
+    /// 0.98) fails too.
+    const COVERAGE_BAND: std::ops::RangeInclusive<f64> = 0.918..=0.965;
 
     /// The IQM of a symmetric distribution is its centre, so a 95% interval from samples
-    /// of N(10, 2^2) should contain 10 in about 95% of replications. The percentile
-    /// bootstrap is known to cover a little less than nominal at small n; we accept
-    /// 0.88..=0.99, which a correct implementation misses with probability below 0.1%
-    /// (binomial standard deviation at 200 replications is 0.015), while an interval
-    /// of the wrong width (e.g. from resampling fewer values) falls far outside it.
+    /// of N(10, 2^2) should contain 10 in about 95% of replications.
     #[test]
     fn bootstrap_interval_covers_the_true_iqm() {
         let normal = Normal::new(10.0, 2.0).unwrap();
@@ -433,8 +454,8 @@ mod tests {
         }
         let coverage = covered as f64 / COVERAGE_REPLICATIONS as f64;
         assert!(
-            (0.88..=0.99).contains(&coverage),
-            "coverage {coverage} of the 95% interval"
+            COVERAGE_BAND.contains(&coverage),
+            "coverage {coverage} of the 95% interval, outside {COVERAGE_BAND:?}"
         );
     }
 
