@@ -27,25 +27,27 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use std::f64::consts::PI;
 
-/// Monte-Carlo draws per case.
-const SAMPLES: usize = 40_000;
-/// Confidence level of each case's acceptance interval.
-const LEVEL: f64 = 0.9999;
+/// Monte-Carlo draws per case: 64,000, so that the intervals at `LEVEL` are as narrow as
+/// 40,000 draws gave at a 0.9999 level (z 4.89 against 3.89: 1.58 times the draws), and a
+/// closed form wrong by as much as before is still caught.
+const SAMPLES: usize = 64_000;
+/// Confidence level of each case's acceptance interval: 1 - 1e-6.
+const LEVEL: f64 = 1.0 - 1e-6;
 /// Cases per statistical property.
 const CASES: u32 = 32;
 /// Monte-Carlo checks per case, summed over the statistical properties below:
 /// theorem2_mst 1, min_rule_bias 1, uniform_order_statistic 1, non_uniform_mst_and_min 2,
 /// entropy_terms 5, expected_errors 5, fig1b_population_probability 1.
 const CHECKS: u32 = 1 + 1 + 1 + 2 + 5 + 5 + 1;
-/// Upper bound on the chance that any statistical check of this file fails by chance
-/// (Bonferroni): 32 * 16 * 1e-4 = 5.1%, were the checks independent draws; the fixed seeds
-/// make every run repeat the same draws, so a pass stays a pass.
+/// Upper bound on the chance that any statistical check of this file fails a correct
+/// closed form by sampling noise alone (Bonferroni): 32 * 16 * 1e-6 = 0.05%. The seeds
+/// are fixed, so a run repeats its draws; what this rate bounds is the chance that a
+/// change to a random stream (a new seed, another order of draws) turns the suite red
+/// with no bug, which at 0.9999 was 5.1%.
 const SUITE_FALSE_POSITIVE_RATE: f64 = (CASES * CHECKS) as f64 * (1.0 - LEVEL);
+// Raising CASES or CHECKS, or lowering LEVEL, past a 0.1% suite rate does not compile.
+const _: () = assert!(SUITE_FALSE_POSITIVE_RATE < 1e-3);
 
-#[test]
-fn suite_false_positive_rate_is_stated() {
-    assert!((SUITE_FALSE_POSITIVE_RATE - 0.0512).abs() < 1e-12);
-}
 /// Slack for the closed forms' quadrature rounding.
 const QUADRATURE_TOL: f64 = 1e-9;
 
