@@ -37,14 +37,23 @@ run: setup
 # README's "Layout") are linted with all their targets and run their own unit tests, where
 # the code that differs by feature lives; running the integration tests again per layer
 # would run the same code a second time, at minutes a layer.
+# The last line says what was skipped and why (checks that cannot run here, such as the
+# real-Slurm test or the full-disk mount, and the #[ignore]d tests): scripts/skip-line.sh.
+SKIP_LOG := $(CURDIR)/target/make-test-skipped.txt
+TEST_OUTPUT := $(CURDIR)/target/make-test-output.txt
+test: export OPAC_SKIP_LOG = $(SKIP_LOG)
+test: SHELL := /bin/bash
+test: .SHELLFLAGS := -o pipefail -c
 test: setup
+	@mkdir -p target && : > $(SKIP_LOG)
 	$(CARGO) fmt --check
 	$(CARGO) clippy --all-targets -- -D warnings
 	$(CARGO) clippy --all-targets --no-default-features -- -D warnings
 	$(CARGO) clippy --all-targets --no-default-features --features deep -- -D warnings
 	$(CARGO) clippy --all-targets --no-default-features --features mujoco -- -D warnings
-	$(CARGO) test
+	$(CARGO) test 2>&1 | tee $(TEST_OUTPUT)
 	$(CARGO) test --no-default-features --lib
 	$(CARGO) test --no-default-features --features deep --lib
 	$(CARGO) test --no-default-features --features mujoco --lib
 	scripts/slurm-test.sh
+	@scripts/skip-line.sh $(SKIP_LOG) $(TEST_OUTPUT)

@@ -13,7 +13,8 @@
 #    run folder: finished, every evaluation present once, and the requeued task resumed.
 # 4. Stops what it started (trap) and removes the temporary folder.
 #
-# Where Slurm cannot be installed or started it prints "SKIP: <what is missing>" and
+# Where Slurm cannot be installed or started it prints "SKIP: <what is missing>",
+# appends the same to the file named by OPAC_SKIP_LOG (make test's skip line), and
 # exits 0. Any other failure exits non-zero with the daemons' logs.
 # Environment: OPAC (the binary; default target/debug/opac, built if missing),
 # SLURM_TEST_TIMEOUT (seconds to wait for the sweep, default 300), KEEP=1 keeps the
@@ -25,6 +26,10 @@ timeout=${SLURM_TEST_TIMEOUT:-300}
 
 skip() {
     echo "SKIP: $*"
+    # make test's last line names every skip (scripts/skip-line.sh).
+    if [ -n "${OPAC_SKIP_LOG:-}" ]; then
+        echo "real-Slurm sweep test (scripts/slurm-test.sh): $*" >> "$OPAC_SKIP_LOG"
+    fi
     exit 0
 }
 fail() {

@@ -8,6 +8,7 @@
 //! ([`WRITE_KILLS`] of them inside a checkpoint write) and the sweep's [`SWEEP_KILLS`].
 
 mod cli_support;
+mod skips;
 
 use cli_support::{opac, stderr, Scratch, OPAC};
 use rand::{Rng, SeedableRng};
@@ -426,7 +427,10 @@ fn a_disk_that_fills_during_a_checkpoint_keeps_the_previous_one() {
 
     let mnt = s.path().join("small-disk");
     if let Err(why) = mount_tmpfs(&mnt, ck_bytes * 3 / 2 / 1024) {
-        println!("SKIP a_disk_that_fills_during_a_checkpoint: cannot mount a tmpfs ({why})");
+        skips::skipped(
+            "faults::a_disk_that_fills_during_a_checkpoint",
+            &format!("cannot mount a tmpfs ({why})"),
+        );
         return;
     }
     let _mounted = Mounted(mnt.clone());

@@ -1,6 +1,8 @@
 //! `opac theory` end to end: the JSON contract, verdicts that stay right as parameters
 //! change, and refusal of bad parameters.
 
+mod skips;
+
 use serde_json::Value;
 use std::collections::BTreeSet;
 use std::process::Command;
@@ -273,7 +275,10 @@ fn progress_bar_moves_on_a_terminal() {
         env!("CARGO_BIN_EXE_opac")
     );
     let Some(screen) = on_a_terminal(&cmd) else {
-        eprintln!("SKIP: util-linux script is not installed");
+        skips::skipped(
+            "theory_cli::progress_bar_moves_on_a_terminal",
+            "util-linux's script is not installed",
+        );
         return;
     };
     // 139 estimates of 1e11 draws at the default --m-max.
