@@ -73,7 +73,7 @@ pub struct PhaseTimes {
     pub critic: Duration,
     /// The actor's forward (through a critic), backward and Adam step.
     pub actor: Duration,
-    /// The temperature's step.
+    /// The temperature's step (0 for a deterministic actor, which has none).
     pub alpha: Duration,
     /// Polyak averaging of every target network (and TADD's history).
     pub polyak: Duration,
@@ -511,11 +511,13 @@ impl Engine {
             times.actor += clock.elapsed();
             metrics.actor_loss = Some(actor_loss);
 
-            let clock = Instant::now();
+            // Timed only where there is a temperature: a deterministic actor's alpha
+            // part stays 0, not the clock's own overhead.
             if let Some(lp) = log_pi_values {
+                let clock = Instant::now();
                 metrics.entropy = Some(self.alpha_step(&lp));
+                times.alpha += clock.elapsed();
             }
-            times.alpha += clock.elapsed();
 
             let clock = Instant::now();
             self.polyak_targets(self.spec.tau as f32);
