@@ -209,3 +209,75 @@ pub fn max_overlap(calls: &[(u128, u128, String, String)]) -> usize {
     }
     most as usize
 }
+
+/// The exit code of a refusal: `opac` prints `error: ...` and exits 2 on bad input, as
+/// clap does for bad flags. A panic exits 101, so a crash is never taken for a refusal.
+pub const REFUSED: i32 = 2;
+
+/// Asserts that `o` is a refusal and not a crash: exit code [`REFUSED`], `needle` on
+/// stderr, no panic message or backtrace hint there, and nothing on stdout.
+#[track_caller]
+pub fn assert_refused(o: &Output, needle: &str) {
+    let err = stderr(o);
+    assert_eq!(
+        o.status.code(),
+        Some(REFUSED),
+        "expected a refusal (exit {REFUSED}), got {}: {err}",
+        o.status
+    );
+    assert!(
+        !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+        "a panic, not a refusal: {err}"
+    );
+    assert!(err.contains(needle), "stderr lacks {needle:?}: {err}");
+    assert!(
+        o.stdout.is_empty(),
+        "printed {:?} on stdout before refusing",
+        stdout(o)
+    );
+}
+
+/// Every file and folder under a folder: relative path to a file's bytes, or `None` for a
+/// folder.
+pub type Tree = std::collections::BTreeMap<PathBuf, Option<Vec<u8>>>;
+
+/// The [`Tree`] under `dir`, to compare a folder before and after a command that must
+/// leave it alone; empty where `dir` does not exist.
+pub fn tree(dir: &Path) -> Tree {
+    fn walk(root: &Path, dir: &Path, out: &mut Tree) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let path = e.path();
+            let rel = path.strip_prefix(root).unwrap().to_path_buf();
+            if path.is_dir() {
+                out.insert(rel, None);
+                walk(root, &path, out);
+            } else {
+                out.insert(rel, Some(std::fs::read(&path).unwrap()));
+            }
+        }
+    }
+    let mut out = Tree::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// Asserts that `dir` holds exactly `before`, naming each path added, removed or changed.
+#[track_caller]
+pub fn assert_unchanged(dir: &Path, before: &Tree) {
+    let now = tree(dir);
+    let mut diffs = Vec::new();
+    for (path, was) in before {
+        match now.get(path) {
+            None => diffs.push(format!("removed {}", path.display())),
+            Some(is) if is != was => diffs.push(format!("changed {}", path.display())),
+            Some(_) => {}
+        }
+    }
+    for path in now.keys().filter(|p| !before.contains_key(*p)) {
+        diffs.push(format!("added {}", path.display()));
+    }
+    assert!(diffs.is_empty(), "{}: {}", dir.display(), diffs.join(", "));
+}
