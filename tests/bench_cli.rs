@@ -1,7 +1,12 @@
-//! `opac bench` from the outside: bad input is refused with a clear message and a
-//! non-zero exit; `--json` prints one object whose parts add up and counts allocations.
+//! `opac bench` from the outside: bad input is refused with a clear message and exit 2;
+//! `--json` prints one object in which each part of the step was timed once, inside the
+//! interval it belongs to, and the rates agree with the process's own wall time.
 
 use std::process::{Command, Output};
+use std::time::Instant;
+
+mod cli_support;
+use cli_support::assert_refused;
 
 fn opac(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_opac"))
@@ -31,7 +36,10 @@ const TINY: &[&str] = &[
 #[test]
 fn unknown_env_algo_and_zero_counts_are_refused() {
     let cases: [(&[&str], &str); 4] = [
-        (&["--env", "Nope-v0", "--algo", "opac"], "Nope-v0"),
+        (
+            &["--env", "Nope-v0", "--algo", "opac"],
+            "unknown task 'Nope-v0'",
+        ),
         (
             &["--env", "PointReach-v0", "--algo", "ppo"],
             "unknown algorithm 'ppo'",
@@ -55,19 +63,22 @@ fn unknown_env_algo_and_zero_counts_are_refused() {
     for (args, needle) in cases {
         let mut all = vec!["bench"];
         all.extend_from_slice(args);
-        let o = opac(&all);
-        assert!(!o.status.success(), "{args:?} succeeded");
-        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
-        assert!(o.stdout.is_empty(), "{args:?} printed a result");
+        eprintln!("case {args:?}");
+        assert_refused(&opac(&all), needle);
     }
 }
 
+// Bounds that hold however fast or busy the machine is: each part of the step is timed
+// once, inside the interval it belongs to, and the rates are of the timed steps alone.
+// None asserts a speed.
 #[test]
-fn json_report_is_one_object_whose_parts_add_up() {
+fn json_report_times_each_part_once_inside_its_interval() {
     for algo in ["opac", "td3"] {
         let mut args = vec!["bench", "--env", "PointReach-v0", "--algo", algo, "--json"];
         args.extend_from_slice(TINY);
+        let clock = Instant::now();
         let o = opac(&args);
+        let process_ms = clock.elapsed().as_secs_f64() * 1e3;
         assert!(o.status.success(), "{}", stderr(&o));
         let text = String::from_utf8(o.stdout).unwrap();
         assert_eq!(text.trim().lines().count(), 1, "{text}");
@@ -80,24 +91,65 @@ fn json_report_is_one_object_whose_parts_add_up() {
         };
         assert_eq!(v["algo"], algo);
         assert_eq!(v["steps"], 2);
-        // The parts of a step add up to the step, those of an update to the update.
-        let step = ms("act") + ms("env_step") + ms("sampling") + ms("update");
-        assert!((step - f("ms_per_step")).abs() < 1e-6 * f("ms_per_step").max(1.0));
-        let update = ms("target")
-            + ms("critic")
-            + ms("actor")
-            + ms("alpha")
-            + ms("polyak")
-            + ms("update_other");
+        let steps = f("steps");
+
+        // Every part ran in each step and was timed: a part whose time is never added
+        // reads 0.
+        for k in [
+            "act", "env_step", "sampling", "update", "target", "critic", "actor", "polyak",
+        ] {
+            assert!(ms(k) > 0.0 && ms(k).is_finite(), "{algo}: ms.{k} in {v}");
+        }
+        // OPAC steps its temperature; TD3 has none, so nothing may be timed as one.
+        if algo == "opac" {
+            assert!(ms("alpha") > 0.0, "opac: ms.alpha in {v}");
+        } else {
+            assert_eq!(ms("alpha"), 0.0, "td3 has no temperature: {v}");
+        }
+        // The phases are disjoint intervals of the update: together they fit in it (a
+        // phase counted twice, or a clock left running over the next phase, would not),
+        // and what they leave, the update's shape check and bookkeeping (microseconds
+        // against milliseconds), is at most a hundredth of it: a phase left untimed, or
+        // timed over only part of its work, would land there.
+        let phases = ms("target") + ms("critic") + ms("actor") + ms("alpha") + ms("polyak");
+        assert!(phases <= ms("update"), "{algo}: phases {phases} > {v}");
+        assert!(ms("update_other") >= 0.0, "{algo}: {v}");
         assert!(
-            (update - ms("update")).abs() < 1e-3,
-            "{update} vs {}",
-            ms("update")
+            ms("update_other") <= 0.01 * ms("update"),
+            "{algo}: update_other is more than a hundredth of the update: {v}"
         );
-        assert!((f("env_steps_per_s") * f("ms_per_step") / 1e3 - 1.0).abs() < 1e-9);
-        assert!((f("ceiling_ratio") - f("achieved_gflops") / f("matmul_gflops")).abs() < 1e-9);
-        assert!(f("matmul_gflops") > 0.0 && f("achieved_gflops") > 0.0);
-        // The binary runs on the counting allocator, and an update allocates (dfdx's tape).
-        assert!(f("allocations_per_step") > 0.0, "{text}");
+        // The update is inside the step, the timed steps inside the process: the step's
+        // time and rate (two computations) each bound the update from above and fit in
+        // the process's wall time measured here.
+        let rate_ms = 1e3 / f("env_steps_per_s");
+        for (what, per_step) in [("ms_per_step", f("ms_per_step")), ("rate", rate_ms)] {
+            assert!(ms("update") < per_step, "{algo}: {what} {per_step}: {v}");
+            assert!(
+                steps * per_step <= process_ms,
+                "{algo}: {what}: {steps} steps of {per_step} ms in a process of \
+                 {process_ms} ms: {v}"
+            );
+        }
+        // The ceiling is the median of the products timed before and after the steps.
+        let (before, after) = (f("matmul_gflops_before"), f("matmul_gflops_after"));
+        let ceiling = f("matmul_gflops");
+        assert!(
+            before.min(after) <= ceiling && ceiling <= before.max(after),
+            "{algo}: {v}"
+        );
+        // Rates of one thread: positive, and short of a teraflop, which no CPU core
+        // reaches; a rate a thousand times too high (a slip of units) is not.
+        assert_eq!(v["threads"], 1);
+        for k in ["achieved_gflops", "matmul_gflops"] {
+            assert!(f(k) > 0.0 && f(k) < 1e3, "{algo}: {k} in {v}");
+        }
+        // The binary runs on the counting allocator, and an update allocates (dfdx's
+        // tape, hundreds of times). The count is of calls over the timed steps only: a
+        // whole number over the steps, and far from the millions of bytes of a step's
+        // buffers, were bytes counted instead.
+        let allocations = f("allocations_per_step") * steps;
+        assert!(allocations > 0.0, "{text}");
+        assert_eq!(allocations, allocations.round(), "{text}");
+        assert!(f("allocations_per_step") < 1e5, "{text}");
     }
 }
