@@ -1,9 +1,12 @@
 //! `opac tabular` end to end: the JSON shape, the figures, the default commands of the
-//! issue's "done when", and a clear message with a non-zero exit for each bad input.
+//! issue's "done when", and a clear message with exit 2 (not a crash) for each bad input.
 
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::{Command, Output};
+
+mod cli_support;
+use cli_support::assert_refused;
 
 fn opac(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_opac"))
@@ -142,16 +145,10 @@ fn default_commands_run_and_write_figures() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[track_caller]
 fn fails_with(args: &[&str], needle: &str) {
-    let out = opac(args);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
-    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
-    assert!(out.stdout.is_empty(), "{args:?} printed a result");
-    assert!(
-        stderr.contains(needle),
-        "{args:?}: stderr {stderr:?} lacks {needle:?}"
-    );
+    eprintln!("case {args:?}");
+    assert_refused(&opac(args), needle);
 }
 
 #[test]
@@ -234,12 +231,12 @@ fn no_progress_bar_when_stderr_is_not_a_terminal() {
 /// Refused before anything is allocated: exit 2, both numbers, nothing on stdout, no
 /// panic. (Each of these aborted in the allocator, overflowed or built a list as long
 /// as the flag before; refused up front, they return at once.)
+#[track_caller]
 fn refused_for_memory(args: &[&str]) {
+    eprintln!("case {args:?}");
     let out = opac(args);
+    assert_refused(&out, "needs about ");
     let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-    assert!(out.stdout.is_empty(), "{args:?} printed a result");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
     for needle in ["needs about ", "this machine has "] {
         let at = err
             .find(needle)
@@ -298,18 +295,20 @@ fn extreme_flags_end_in_a_result_or_a_message_never_a_panic() {
         "at most 1e300 in magnitude",
     );
     for (args, needle) in [
-        (&["--seeds", "0"][..], "seeds"),
-        (&["--steps", "0"][..], "steps"),
-        (&["--checkpoints", "0"][..], "checkpoints"),
-        (&["--maxmin-tables", "0"][..], "Maxmin"),
+        (&["--seeds", "0"][..], "number of seeds must be at least 1"),
+        (&["--steps", "0"][..], "number of steps must be at least 1"),
+        (
+            &["--checkpoints", "0"][..],
+            "number of checkpoints must be at least 1",
+        ),
+        (
+            &["--maxmin-tables", "0"][..],
+            "Maxmin Q-learning needs at least 1 table, got 0",
+        ),
         (&["--states", "0"][..], "at least one state"),
         (&["--actions", "0"][..], "at least one state and one action"),
         (&["--concentration", "1e308", "--steps", "10"][..], "sum to"),
     ] {
-        let out = opac(args);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(needle), "{args:?}: {err}");
-        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        fails_with(args, needle);
     }
 }

@@ -5,6 +5,9 @@ use serde_json::Value;
 use std::collections::BTreeSet;
 use std::process::Command;
 
+mod cli_support;
+use cli_support::assert_refused;
+
 /// What a progress bar leaves on a stream: its escape codes, carriage returns, bar
 /// glyphs or its rate.
 fn has_bar(stderr: &str) -> bool {
@@ -196,23 +199,23 @@ fn refuses_bad_parameters() {
         (&["--m-max", "1"], "M must be at least 2"),
         (&["--m-max", "0"], "M must be at least 2"),
         (&["--m-max", "51"], "at most 50"),
-        (&["--eps", "NaN"], "eps"),
-        (&["--eps", "inf"], "eps"),
-        (&["--gamma", "NaN"], "gamma"),
+        (&["--eps", "NaN"], "eps (the half-width of the error interval) must be a positive finite number, got NaN"),
+        (&["--eps", "inf"], "eps (the half-width of the error interval) must be a positive finite number, got inf"),
+        (&["--gamma", "NaN"], "gamma must lie in [0, 1), got NaN"),
         (&["--samples", "99"], "at least 100"),
-        (&["--alpha", "-0.1"], "alpha"),
-        (&["--delta", "-0.1"], "delta"),
-        (&["--clip", "0"], "clip"),
-        (&["--action-scale", "0"], "action scale"),
-        (&["--lambda", "inf"], "lambda"),
-        (&["--eps", "0"], "eps"),
-        (&["--eps", "-0.5"], "eps"),
+        (&["--alpha", "-0.1"], "alpha (the entropy temperature) must be a non-negative finite number, got -0.1"),
+        (&["--delta", "-0.1"], "delta (the target-policy noise standard deviation) must be a non-negative finite number, got -0.1"),
+        (&["--clip", "0"], "the noise clip must be a positive finite number, got 0"),
+        (&["--action-scale", "0"], "the action scale must be a positive finite number, got 0"),
+        (&["--lambda", "inf"], "lambda (the third critic's bias) must be a finite number, got inf"),
+        (&["--eps", "0"], "eps (the half-width of the error interval) must be a positive finite number, got 0"),
+        (&["--eps", "-0.5"], "eps (the half-width of the error interval) must be a positive finite number, got -0.5"),
         (&["--gamma", "1"], "gamma must lie in [0, 1)"),
         (&["--gamma", "-0.1"], "gamma must lie in [0, 1)"),
         (&["--samples", "0"], "at least 100"),
-        (&["--sigma", "0"], "sigma"),
-        (&["--sigma", "-1"], "sigma"),
-        (&["--beta", "1.5"], "beta"),
+        (&["--sigma", "0"], "sigma (the policy standard deviation) must be a positive finite number, got 0"),
+        (&["--sigma", "-1"], "sigma (the policy standard deviation) must be a positive finite number, got -1"),
+        (&["--beta", "1.5"], "beta must lie in [0, 1], got 1.5"),
         // Finite but so large that an integration range overflowed (a panic before).
         (&["--eps", "1e308"], "eps must be at most 1e300"),
         (&["--sigma", "1e308"], "sigma must be at most 1e300"),
@@ -227,15 +230,8 @@ fn refuses_bad_parameters() {
     for (args, needle) in cases {
         let mut all = vec!["theory"];
         all.extend_from_slice(args);
-        let out = opac(&all);
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(!err.contains("panicked"), "{args:?}: {err}");
-        assert!(
-            err.contains(needle),
-            "{args:?}: stderr lacks '{needle}': {err}"
-        );
-        assert!(out.stdout.is_empty(), "{args:?} printed results anyway");
+        eprintln!("case {args:?}");
+        assert_refused(&opac(&all), needle);
     }
     // An --out that is a file: refused before any work, the file untouched.
     let file = std::env::temp_dir().join(format!("opac-theory-file-{}", std::process::id()));
@@ -247,8 +243,7 @@ fn refuses_bad_parameters() {
         "--out",
         file.to_str().unwrap(),
     ]);
-    assert!(!out.status.success());
-    assert!(out.stdout.is_empty());
+    assert_refused(&out, &format!("creating {}", file.display()));
     assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
     std::fs::remove_file(&file).unwrap();
 }
