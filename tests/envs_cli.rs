@@ -1,11 +1,14 @@
 //! `opac envs` and `opac rollout`, through the built binary: the output format, a replay
 //! of a recorded Gymnasium trajectory through `--init`, and every bad-input case exiting
-//! non-zero with a clear message and no step output.
+//! 2 (not a crash) with a clear message and no step output.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use serde_json::Value;
+
+mod cli_support;
+use cli_support::assert_refused;
 
 fn opac(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_opac"))
@@ -35,17 +38,6 @@ fn write(dir: &Path, file: &str, text: &str) -> String {
     let path = dir.join(file);
     std::fs::write(&path, text).unwrap();
     path.to_str().unwrap().to_string()
-}
-
-/// Asserts a refused run: non-zero exit, no step printed, and `needle` in the message.
-fn assert_refused(o: &Output, needle: &str) {
-    assert!(!o.status.success(), "should fail: {}", stdout(o));
-    assert_eq!(stdout(o), "", "printed steps before failing");
-    assert!(
-        stderr(o).contains(needle),
-        "stderr lacks '{needle}': {}",
-        stderr(o)
-    );
 }
 
 #[test]
@@ -88,7 +80,12 @@ fn missing_models_say_to_run_make_setup() {
         .env("OPAC_ASSETS_DIR", &empty)
         .output()
         .unwrap();
-    assert_refused(&o, "make setup");
+    assert_refused(&o, &format!("task model {}/", empty.display()));
+    assert!(
+        stderr(&o).contains("is missing: run `make setup`"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 #[test]
@@ -204,7 +201,7 @@ fn rollout_refuses_an_unknown_task() {
         "--actions",
         &actions,
     ]);
-    assert_refused(&o, "Pendulum-v1");
+    assert_refused(&o, "unknown task 'Pendulum-v1'; known tasks:");
     assert!(
         stderr(&o).contains("InvertedPendulum-v5, Walker2d-v5"),
         "{}",
@@ -224,7 +221,10 @@ fn rollout_needs_exactly_one_start() {
         "--actions",
         &actions,
     ]);
-    assert_refused(&o, "--seed");
+    assert_refused(
+        &o,
+        "the following required arguments were not provided:\n  <--seed <SEED>|--init <INIT>>",
+    );
     let o = opac(&[
         "rollout",
         "--env",
@@ -236,7 +236,10 @@ fn rollout_needs_exactly_one_start() {
         "--actions",
         &actions,
     ]);
-    assert_refused(&o, "cannot be used with");
+    assert_refused(
+        &o,
+        "the argument '--seed <SEED>' cannot be used with '--init <INIT>'",
+    );
 }
 
 #[test]
@@ -277,6 +280,7 @@ fn rollout_refuses_malformed_states() {
             "--actions",
             &actions,
         ]);
+        eprintln!("case {name}");
         assert_refused(&o, needle);
     }
     let o = opac(&[
@@ -288,7 +292,10 @@ fn rollout_refuses_malformed_states() {
         "--actions",
         &actions,
     ]);
-    assert_refused(&o, "reading the state file");
+    assert_refused(
+        &o,
+        "reading the state file /nonexistent/s.json: No such file",
+    );
 }
 
 #[test]
@@ -338,6 +345,7 @@ fn rollout_refuses_malformed_actions() {
             "--actions",
             &actions,
         ]);
+        eprintln!("case {name}");
         assert_refused(&o, needle);
     }
     let o = opac(&[
@@ -349,5 +357,8 @@ fn rollout_refuses_malformed_actions() {
         "--actions",
         "/nonexistent.csv",
     ]);
-    assert_refused(&o, "reading the actions file");
+    assert_refused(
+        &o,
+        "reading the actions file /nonexistent.csv: No such file",
+    );
 }
