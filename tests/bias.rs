@@ -12,7 +12,7 @@ use opac::run_folder::{BiasRow, LogRow};
 use std::path::{Path, PathBuf};
 
 mod cli_support;
-use cli_support::{opac, stderr, toy_flags};
+use cli_support::{assert_refused, assert_unchanged, opac, stderr, toy_flags, tree};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("opac-bias-{name}-{}", std::process::id()));
@@ -104,19 +104,21 @@ fn bad_bias_flags_are_refused_before_anything_is_written() {
             "--bias-horizon must be at least 1",
         ),
         (&["--bias-states", "10"], "need --bias-every"),
-        (&["--bias-every", "often"], "invalid value"),
+        (
+            &["--bias-every", "often"],
+            "invalid value 'often' for '--bias-every",
+        ),
     ];
     for (i, (extra, needle)) in cases.iter().enumerate() {
         let out = tmp(&format!("bad{i}"));
-        let o = opac(&toy(&out, "400", extra), &[]);
-        assert!(!o.status.success(), "{extra:?} accepted");
-        let msg = stderr(&o);
-        assert!(msg.contains(needle), "{extra:?}: {msg}");
+        eprintln!("case {extra:?}");
+        assert_refused(&opac(&toy(&out, "400", extra), &[]), needle);
         assert!(!out.exists(), "{extra:?} wrote {}", out.display());
     }
     // A resumed run keeps its own measurement settings.
     let out = tmp("resume-flags");
     run_ok(&toy(&out, "300", BIAS));
+    let before = tree(&out);
     let o = opac(
         &strings(&[
             "train",
@@ -128,8 +130,8 @@ fn bad_bias_flags_are_refused_before_anything_is_written() {
         ]),
         &[],
     );
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("drop --bias-every"), "{}", stderr(&o));
+    assert_refused(&o, "drop --bias-every");
+    assert_unchanged(&out, &before);
     std::fs::remove_dir_all(&out).unwrap();
 }
 
