@@ -1,12 +1,12 @@
 //! `opac train` / `opac eval` from the outside: bad input is refused with a clear
-//! message, a non-zero exit and nothing written; runs stop and resume exactly; the
+//! message, exit 2 (not a crash) and nothing written; runs stop and resume exactly; the
 //! MuJoCo pipeline (train, checkpoint, resume, eval) works end to end.
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
 mod cli_support;
-use cli_support::{opac, stderr, toy_flags};
+use cli_support::{assert_refused, assert_unchanged, opac, stderr, toy_flags, tree};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("opac-deep-cli-{name}-{}", std::process::id()));
@@ -39,10 +39,8 @@ fn refused(name: &str, extra: &[&str], needle: &str) {
         args.push(e.to_string());
     }
     let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&args, &[]);
-    assert!(!o.status.success(), "{name}: accepted");
-    let msg = stderr(&o);
-    assert!(msg.contains(needle), "{name}: {msg}");
+    eprintln!("case {name}");
+    assert_refused(&opac(&args, &[]), needle);
     assert!(!out.exists(), "{name}: wrote {}", out.display());
 }
 
@@ -56,9 +54,21 @@ fn bad_hyper_parameters_are_refused_before_anything_is_written() {
         &["--algo=ddpg"],
         "known algorithms: opac, sac, td3, tadd",
     );
-    refused("rule", &["--target-rule=median"], "unknown target rule");
-    refused("lr0", &["--lr=0"], "learning rate");
-    refused("lrneg", &["--lr=-1e-3"], "learning rate");
+    refused(
+        "rule",
+        &["--target-rule=median"],
+        "unknown target rule 'median' (known: min, mst, mean, tadd)",
+    );
+    refused(
+        "lr0",
+        &["--lr=0"],
+        "the learning rate must be > 0 and finite, got 0",
+    );
+    refused(
+        "lrneg",
+        &["--lr=-1e-3"],
+        "the learning rate must be > 0 and finite, got -0.001",
+    );
     refused("tau0", &["--tau=0"], "tau must lie in (0, 1]");
     refused("tau2", &["--tau=1.5"], "tau must lie in (0, 1]");
     refused("gamma1", &["--gamma=1"], "gamma must lie in [0, 1)");
@@ -84,34 +94,30 @@ fn bad_hyper_parameters_are_refused_before_anything_is_written() {
         &["--critics=11"],
         "--critics must lie in 1..=10",
     );
-    refused("hidden0", &["--hidden=16,0"], "--hidden");
-    refused("noise", &["--policy-noise=-0.1"], "--policy-noise");
+    refused(
+        "hidden0",
+        &["--hidden=16,0"],
+        "--hidden needs at least one layer, each of at least one unit, got [16, 0]",
+    );
+    refused(
+        "noise",
+        &["--policy-noise=-0.1"],
+        "--policy-noise must be >= 0 and finite, got -0.1",
+    );
 }
 
 #[test]
 fn an_existing_run_is_refused_and_left_intact_unless_forced() {
     let out = tmp("exists");
     run_ok(&toy(&out, "300"));
-    let snapshot = |d: &Path| -> Vec<(String, Vec<u8>)> {
-        let mut v = Vec::new();
-        for f in [
-            "config.json",
-            "eval.csv",
-            "train.csv",
-            "status.json",
-            "checkpoint/meta.json",
-        ] {
-            v.push((f.to_string(), std::fs::read(d.join(f)).unwrap()));
-        }
-        v
-    };
-    let before = snapshot(&out);
+    let before = tree(&out);
     let args = toy(&out, "400");
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&a, &[]);
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("already holds a run"), "{}", stderr(&o));
-    assert_eq!(snapshot(&out), before);
+    assert_refused(
+        &opac(&a, &[]),
+        &format!("{} already holds a run", out.display()),
+    );
+    assert_unchanged(&out, &before);
     let mut forced = args.clone();
     forced.push("--force".into());
     run_ok(&forced);
@@ -121,16 +127,17 @@ fn an_existing_run_is_refused_and_left_intact_unless_forced() {
 }
 
 #[test]
-fn missing_or_corrupt_checkpoints_are_refused() {
+fn missing_or_corrupt_runs_are_refused_naming_the_problem_and_the_file() {
     let none = tmp("none");
+    let missing = format!("{} holds no run (no config.json)", none.display());
     let o = opac(
         &["train", "--resume", none.to_str().unwrap(), "--quiet"],
         &[],
     );
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("holds no run"), "{}", stderr(&o));
+    assert_refused(&o, &missing);
     let o = opac(&["eval", "--run", none.to_str().unwrap()], &[]);
-    assert!(!o.status.success());
+    assert_refused(&o, &missing);
+    assert!(!none.exists(), "a refusal created {}", none.display());
 
     let out = tmp("corrupt");
     run_ok(&toy(&out, "300"));
@@ -142,45 +149,38 @@ fn missing_or_corrupt_checkpoints_are_refused() {
         .find(|p| p.extension().is_some_and(|x| x == "safetensors"))
         .unwrap();
     let good = std::fs::read(&tensors).unwrap();
-    let eval_before = std::fs::read(out.join("eval.csv")).unwrap();
+    // Both commands refuse `out` as it is and leave it as found.
+    let refused_both = |needle: &str| {
+        let before = tree(&out);
+        let train = ["train", "--resume", out.to_str().unwrap(), "--quiet"];
+        assert_refused(&opac(&train, &[]), needle);
+        assert_unchanged(&out, &before);
+        let eval = ["eval", "--run", out.to_str().unwrap(), "--episodes", "2"];
+        assert_refused(&opac(&eval, &[]), needle);
+        assert_unchanged(&out, &before);
+    };
     // Truncated tensor file.
     std::fs::write(&tensors, &good[..good.len() / 2]).unwrap();
-    let o = opac(
-        &["train", "--resume", out.to_str().unwrap(), "--quiet"],
-        &[],
-    );
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("corrupt"), "{}", stderr(&o));
-    let o = opac(
-        &["eval", "--run", out.to_str().unwrap(), "--episodes", "2"],
-        &[],
-    );
-    assert!(!o.status.success());
-    assert_eq!(
-        std::fs::read(&tensors).unwrap().len(),
-        good.len() / 2,
-        "left as found"
-    );
-    assert_eq!(std::fs::read(out.join("eval.csv")).unwrap(), eval_before);
+    refused_both(&format!("checkpoint {} is corrupt", tensors.display()));
     std::fs::write(&tensors, &good).unwrap();
     // Garbage meta.json.
-    let meta = std::fs::read(ck.join("meta.json")).unwrap();
-    std::fs::write(ck.join("meta.json"), b"{ not json").unwrap();
-    let o = opac(
-        &["train", "--resume", out.to_str().unwrap(), "--quiet"],
-        &[],
-    );
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("corrupt"), "{}", stderr(&o));
-    std::fs::write(ck.join("meta.json"), &meta).unwrap();
+    let meta_path = ck.join("meta.json");
+    let meta = std::fs::read(&meta_path).unwrap();
+    std::fs::write(&meta_path, b"{ not json").unwrap();
+    refused_both(&format!("checkpoint {} is corrupt", meta_path.display()));
+    std::fs::write(&meta_path, &meta).unwrap();
+    // Garbage config.json, and one cut short.
+    let config_path = out.join("config.json");
+    let config = std::fs::read(&config_path).unwrap();
+    let invalid = format!("{} is not valid", config_path.display());
+    std::fs::write(&config_path, b"{ not json").unwrap();
+    refused_both(&invalid);
+    std::fs::write(&config_path, &config[..config.len() / 2]).unwrap();
+    refused_both(&invalid);
+    std::fs::write(&config_path, &config).unwrap();
     // No checkpoint at all.
     std::fs::remove_dir_all(&ck).unwrap();
-    let o = opac(
-        &["train", "--resume", out.to_str().unwrap(), "--quiet"],
-        &[],
-    );
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("no checkpoint"), "{}", stderr(&o));
+    refused_both(&format!("no checkpoint in {}", ck.display()));
     std::fs::remove_dir_all(&out).unwrap();
 }
 
@@ -188,6 +188,7 @@ fn missing_or_corrupt_checkpoints_are_refused() {
 fn resume_takes_no_run_flags_and_eval_needs_episodes() {
     let out = tmp("flags");
     run_ok(&toy(&out, "200"));
+    let before = tree(&out);
     let o = opac(
         &[
             "train",
@@ -199,18 +200,13 @@ fn resume_takes_no_run_flags_and_eval_needs_episodes() {
         ],
         &[],
     );
-    assert!(!o.status.success());
-    assert!(stderr(&o).contains("drop --lr"), "{}", stderr(&o));
+    assert_refused(&o, "drop --lr");
     let o = opac(
         &["eval", "--run", out.to_str().unwrap(), "--episodes", "0"],
         &[],
     );
-    assert!(!o.status.success());
-    assert!(
-        stderr(&o).contains("--episodes must be at least 1"),
-        "{}",
-        stderr(&o)
-    );
+    assert_refused(&o, "--episodes must be at least 1");
+    assert_unchanged(&out, &before);
     let o = opac(
         &[
             "eval",
@@ -236,10 +232,8 @@ fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
     // that blows the parameters up.
     args.extend(["--lr", "1e30", "--learning-starts", "200"].map(String::from));
     let a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
-    let o = opac(&a, &[]);
-    assert!(!o.status.success());
-    let msg = stderr(&o);
-    assert!(msg.contains("diverged at step"), "{msg}");
+    // A failure, not a crash: the exit and message of a refusal.
+    assert_refused(&opac(&a, &[]), "training diverged at step");
     let meta = std::fs::read_to_string(out.join("checkpoint/meta.json")).unwrap();
     assert!(meta.contains("\"step\": 200"), "{meta}");
     let o = opac(
