@@ -155,24 +155,16 @@ fn a_sweep_with_queued_slurm_jobs_is_not_driven_twice() {
     // Slurm says job 4242 is still there: neither a second submission nor a local sweep
     // may start the same runs.
     std::fs::write(s.path().join("squeue.out"), "4242\n").unwrap();
+    let before = tree(&out);
     let o = opac(&slurm_args(out_s, tr_s, &[]), &[("PATH", &path)]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("job(s) 4242 of this sweep are still queued or running"),
-        "{}",
-        stderr(&o)
-    );
+    assert_refused(&o, "job(s) 4242 of this sweep are still queued or running");
+    assert_unchanged(&out, &before);
     let mut local = slurm_args(out_s, tr_s, &[]);
     let at = local.iter().position(|a| *a == "--slurm").unwrap();
     local.drain(at..at + 7);
     let o = opac(&local, &[("PATH", &path)]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("still queued or running"),
-        "{}",
-        stderr(&o)
-    );
-    assert!(!out.join("opac/Toy-v0/seed-0").exists());
+    assert_refused(&o, "job(s) 4242 of this sweep are still queued or running");
+    assert_unchanged(&out, &before);
     let calls = std::fs::read_to_string(s.path().join("squeue.calls")).unwrap();
     assert!(
         calls
@@ -230,45 +222,61 @@ fn slurm_refusals_say_why() {
     let out = s.path().join("out");
     let (out_s, tr_s) = (out.to_str().unwrap(), trainer.to_str().unwrap());
 
+    // What a refused submission leaves: the plan in sweep.json (recorded first, as a
+    // local sweep records it), the log folder and each script handed to sbatch, but no
+    // job in slurm/jobs.txt and no run folder: nothing may take the sweep for submitted.
+    let left = || -> Vec<String> { tree(&out).keys().map(|p| p.display().to_string()).collect() };
+
     // No sbatch on PATH.
     let o = opac(&slurm_args(out_s, tr_s, &[]), &[("PATH", "/nonexistent")]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("cannot run `sbatch`"), "{}", stderr(&o));
+    assert_refused(&o, "cannot run `sbatch`");
+    assert_eq!(
+        left(),
+        ["logs", "slurm", "slurm/array-1.sbatch", "sweep.json"]
+    );
 
     // sbatch refuses.
     let path = fake_sbatch(s.path(), true);
     let o = opac(&slurm_args(out_s, tr_s, &[]), &[("PATH", &path)]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("invalid partition"), "{}", stderr(&o));
+    assert_refused(
+        &o,
+        "sbatch refused the job (status exit status: 1): sbatch: error: invalid partition",
+    );
+    assert_eq!(
+        left(),
+        [
+            "logs",
+            "slurm",
+            "slurm/array-1.sbatch",
+            "slurm/array-2.sbatch",
+            "sweep.json"
+        ]
+    );
+    let before = tree(&out);
 
     // An option that would inject a line into the script.
     let o = opac(
         &slurm_args(out_s, tr_s, &["--dry-run", "--partition", "a\nrm -rf /"]),
         &[],
     );
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("may not hold a newline"),
-        "{}",
-        stderr(&o)
+    assert_refused(
+        &o,
+        "the Slurm option --partition = \"a\\nrm -rf /\" may not hold a newline",
     );
 
     // --jobs is for local sweeps.
     let o = opac(&slurm_args(out_s, tr_s, &["--dry-run", "--jobs", "2"]), &[]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("cannot be used with"), "{}", stderr(&o));
+    assert_refused(
+        &o,
+        "the argument '--slurm' cannot be used with '--jobs <J>'",
+    );
 
     // A dry run into a folder swept with other settings says so too.
     let mut other = slurm_args(out_s, tr_s, &["--dry-run"]);
     let steps = other.iter().position(|a| *a == "200").unwrap();
     other[steps] = "400";
     let o = opac(&other, &[]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("was swept with --steps 200"),
-        "{}",
-        stderr(&o)
-    );
+    assert_refused(&o, "was swept with --steps 200");
 
     // Slurm flags without --slurm, an array index out of range.
     let o = opac(
@@ -288,8 +296,10 @@ fn slurm_refusals_say_why() {
         ],
         &[],
     );
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("--slurm"), "{}", stderr(&o));
+    assert_refused(
+        &o,
+        "the following required arguments were not provided:\n  --slurm",
+    );
     let o = opac(
         &[
             "sweep",
@@ -310,10 +320,19 @@ fn slurm_refusals_say_why() {
         ],
         &[],
     );
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("array task 1 is out of range: the sweep has 1 runs"),
-        "{}",
-        stderr(&o)
-    );
+    assert_refused(&o, "array task 1 is out of range: the sweep has 1 runs");
+    // The refusals after the submissions left the folder as they found it.
+    assert_unchanged(&out, &before);
+
+    // Once sbatch takes it, the sweep is submitted once, its job naming the script it
+    // was handed; the scripts of the refused submissions are not taken for jobs.
+    let path = fake_sbatch(s.path(), false);
+    let o = opac(&slurm_args(out_s, tr_s, &[]), &[("PATH", &path)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(stdout(&o).trim(), "4242");
+    let script = out.join("slurm/array-3.sbatch");
+    let jobs = std::fs::read_to_string(out.join("slurm/jobs.txt")).unwrap();
+    assert_eq!(jobs, format!("4242 4 {}\n", script.display()));
+    let calls = std::fs::read_to_string(s.path().join("sbatch.calls")).unwrap();
+    assert_eq!(calls, format!("--parsable {}\n", script.display()));
 }
