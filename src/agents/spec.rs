@@ -422,32 +422,111 @@ impl Spec {
 mod tests {
     use super::*;
 
+    /// Every row of Table 4 (A.10), column by column (OPAC, SAC, TD3, TADD), against the
+    /// presets; then the settings the paper gives outside Table 4, and our choices where
+    /// it gives none. Rows without a field: "Optimizer Adam" (the engine has no other),
+    /// "Nonlinearity ReLU" ([`crate::agents::nets::Mlp`] has no other), "Gradient Steps 1"
+    /// (the trainer makes one update per environment step), "Critic/Actor
+    /// Regularisation None" (there is none to set). "Target Update Interval" and "Policy
+    /// Update Interval" are one field, `policy_delay`, as Algorithm 1 does both in the
+    /// same `t mod D = 0` block. "N/A" of the noise rows is 0 (none) for SAC, whose
+    /// target samples the online actor. No value of Table 4 differs in a preset.
     #[test]
     fn presets_are_valid_and_match_table_4() {
-        for algo in Algo::ALL {
-            Spec::preset(algo).check().unwrap();
+        let [o, s, t, d] = Algo::ALL.map(Spec::preset);
+        assert_eq!([o.algo, s.algo, t.algo, d.algo], Algo::ALL);
+        for p in [&o, &s, &t, &d] {
+            p.check().unwrap();
         }
-        let o = Spec::preset(Algo::Opac);
+        let col = |f: fn(&Spec) -> f64| [f(&o), f(&s), f(&t), f(&d)];
+        let col_n = |f: fn(&Spec) -> usize| [f(&o), f(&s), f(&t), f(&d)];
+        // Table 4, row by row, as printed.
+        assert_eq!(col(|p| p.lr), [3e-4; 4], "Learning Rate");
+        assert_eq!(d.tadd_beta, 0.95, "Beta (TADD; N/A for the others)");
+        assert_eq!(col(|p| p.tau), [5e-3; 4], "Target Update Rate");
         assert_eq!(
-            (o.critics, o.target_rule, o.policy_delay),
-            (3, RuleKind::Mst, 2)
+            col_n(|p| p.policy_delay),
+            [2, 1, 2, 2],
+            "Target and Policy Update Interval (D)"
         );
-        assert_eq!((o.hidden.clone(), o.batch_size), (vec![512, 512], 256));
-        let s = Spec::preset(Algo::Sac);
         assert_eq!(
-            (s.critics, s.target_rule, s.policy_delay),
-            (2, RuleKind::Min, 1)
+            col_n(|p| p.buffer_size),
+            [1_000_000; 4],
+            "Replay Buffer Size"
         );
-        assert_eq!((s.hidden.clone(), s.batch_size), (vec![256, 256], 256));
-        assert!(!s.target_actor && s.policy_noise == 0.0 && s.exploration_noise == 0.0);
-        let t = Spec::preset(Algo::Td3);
-        assert_eq!((t.hidden.clone(), t.batch_size), (vec![400, 300], 100));
-        assert_eq!(t.policy, PolicyKind::Deterministic);
-        let d = Spec::preset(Algo::Tadd);
+        assert_eq!(col_n(|p| p.hidden.len()), [2; 4], "No. of hidden layers");
         assert_eq!(
-            (d.critics, d.target_rule, d.tadd_beta),
-            (3, RuleKind::Tadd, 0.95)
+            [&o.hidden, &s.hidden, &t.hidden, &d.hidden],
+            [
+                &vec![512, 512],
+                &vec![256, 256],
+                &vec![400, 300],
+                &vec![400, 300]
+            ],
+            "Hidden units per layer"
         );
+        assert_eq!(col_n(|p| p.batch_size), [256, 256, 100, 100], "Batch Size");
+        assert_eq!(col(|p| p.gamma), [0.99; 4], "Discount Factor");
+        assert_eq!(col(|p| p.reward_scale), [1.0; 4], "Reward Scaling");
+        assert_eq!(
+            col(|p| p.noise_clip),
+            [0.5, 0.0, 0.5, 0.5],
+            "Noise Clipping (-0.5, 0.5)"
+        );
+        assert_eq!(
+            col(|p| p.policy_noise),
+            [0.2, 0.0, 0.2, 0.2],
+            "Policy Noise N(0, 0.2)"
+        );
+        assert_eq!(
+            col(|p| p.exploration_noise),
+            [0.1, 0.0, 0.1, 0.1],
+            "Exploration Noise N(0, 0.1)"
+        );
+        // Outside Table 4. Sec. 8.1: "purely on an exploratory policy for the first
+        // 10,000 time steps"; Algorithm 1 updates from t = 1 (errata E17).
+        assert_eq!(col_n(|p| p.random_steps), [10_000; 4], "random steps");
+        assert_eq!(col_n(|p| p.learning_starts), [0; 4], "learning starts");
+        // The ensembles and target rules of Sec. 8.1 (OPAC: mst of three, Sec. 6; TADD:
+        // three critics) and the actors: OPAC and SAC Gaussian with entropy (Sec. 5),
+        // TD3 and TADD deterministic; OPAC and TD3 ascend Q_1 (Sec. 5, "Like TD3, OPAC
+        // considers the output of the first critic-model"), SAC min Q; SAC has no target
+        // actor (errata E16).
+        assert_eq!(col_n(|p| p.critics), [3, 2, 2, 3], "critics");
+        assert_eq!(
+            [o.target_rule, s.target_rule, t.target_rule, d.target_rule],
+            [RuleKind::Mst, RuleKind::Min, RuleKind::Min, RuleKind::Tadd]
+        );
+        use PolicyKind::{Deterministic, Gaussian};
+        assert_eq!(
+            [o.policy, s.policy, t.policy, d.policy],
+            [Gaussian, Gaussian, Deterministic, Deterministic]
+        );
+        assert_eq!(
+            [o.entropy, s.entropy, t.entropy, d.entropy],
+            [true, true, false, false]
+        );
+        assert_eq!(
+            [o.actor_q, s.actor_q, t.actor_q, d.actor_q],
+            [ActorQ::First, ActorQ::Min, ActorQ::First, ActorQ::First]
+        );
+        assert_eq!(
+            [
+                o.target_actor,
+                s.target_actor,
+                t.target_actor,
+                d.target_actor
+            ],
+            [true, false, true, true]
+        );
+        // The temperature (errata E15: not given; ours): tuned from alpha = 1 with
+        // H_0 = -|A| for the entropy-regularised presets.
+        assert_eq!([o.auto_alpha, s.auto_alpha], [true, true]);
+        assert_eq!([o.init_alpha, s.init_alpha], [1.0, 1.0], "initial alpha");
+        assert_eq!([o.target_entropy, s.target_entropy], [None, None]);
+        assert_eq!(o.resolved_target_entropy(3), -3.0);
+        // TADD's K (errata E17: not given; ours) and the rule width it gives.
+        assert_eq!(d.tadd_k, 5);
         assert_eq!(d.rule_width(), 2 + d.tadd_k);
     }
 
