@@ -28,6 +28,8 @@ use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 #[cfg(test)]
+mod independent;
+#[cfg(test)]
 mod reference;
 
 /// Why an update or the engine's construction failed.
