@@ -1,5 +1,6 @@
-//! The engine's moving parts: Polyak averaging, the direction of the alpha update, the
-//! divergence guard, and determinism of whole runs.
+//! The engine's moving parts: Polyak averaging, the alpha update (its direction, and its
+//! first step against the formula), the divergence guard, determinism of whole runs, and
+//! what a real run stores in its replay buffer.
 
 use opac::agents::nets::polyak;
 use opac::agents::replay::ReplayBuffer;
@@ -123,6 +124,88 @@ fn alpha_rises_when_entropy_is_below_target_and_falls_when_above() {
         after < before,
         "entropy above target: alpha {before} -> {after}"
     );
+}
+
+/// The temperature's first step, against the formula. Sec. 5's
+/// `J(alpha) = E[-alpha log pi(a|s) - alpha H_0]`, optimised in `log alpha` (errata E15),
+/// has the gradient `dJ/d log alpha = -alpha (mean log pi + H_0)` at the actor's fresh
+/// samples, whose `-mean log pi` the update reports as `entropy`. Adam's first step
+/// (`beta1 = 0.9`, `beta2 = 0.999`) leaves the moments `m = (1 - beta1) g`,
+/// `v = (1 - beta2) g^2` and
+/// moves `log alpha` by `-lr g / (|g| + eps) = -lr sign(g)`. The step comes with the
+/// actor's, every D-th update: SAC's first update (D = 1), OPAC's second (D = 2), and
+/// OPAC's first leaves alpha and its optimiser untouched. Tolerances: the moments within
+/// 1e-6 relative (f32 rounding of a few products; measured 3.2e-8); the step within
+/// 1e-3 lr (logs of f32 alphas near 0.5; measured 8.1e-5 lr). Doubling the gradient
+/// doubles `m`; Adam's step alone could not tell (it is invariant to the gradient's scale).
+#[test]
+fn alphas_first_step_is_adams_on_the_gradient_of_j() {
+    const ALPHA0: f64 = 0.5;
+    for (algo, d) in [(Algo::Sac, 1), (Algo::Opac, 2)] {
+        let mut spec = small(algo);
+        spec.init_alpha = ALPHA0;
+        let lr = spec.lr;
+        let mut e = Engine::new(spec, 3, &[-1.0; 2], &[1.0; 2], 4).unwrap();
+        // alpha = exp(log alpha) in f32: 0.5 to rounding.
+        let alpha0 = e.alpha();
+        assert!((alpha0 as f64 - ALPHA0).abs() < 1e-6);
+        // H_0 = -|A| = -2.
+        let h0 = -2.0;
+        let replay = random_replay(5);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let alpha_opt = |e: &Engine| {
+            let (_, o) = e
+                .named_optimisers()
+                .into_iter()
+                .find(|(n, _)| n == "opt.alpha")
+                .expect("alpha has an optimiser");
+            (o.t, o.m[0][0] as f64, o.v[0][0] as f64)
+        };
+        // 1 - beta in f32, as the optimiser computes it (1 - 0.999f32 is 1.3e-5 off 1e-3).
+        let (b1, b2) = {
+            let (_, o) = &e.named_optimisers()[0];
+            ((1.0 - o.beta1) as f64, (1.0 - o.beta2) as f64)
+        };
+        assert!((b1 - 0.1).abs() < 1e-6 && (b2 - 1e-3).abs() < 1e-7);
+        for _ in 1..d {
+            let m = e.update(&replay.sample(32, &mut rng)).unwrap();
+            assert_eq!((m.entropy, m.alpha), (None, alpha0));
+            assert_eq!(alpha_opt(&e), (0, 0.0, 0.0), "{algo}: alpha moved before D");
+        }
+        let m = e.update(&replay.sample(32, &mut rng)).unwrap();
+        let mean_log_pi = -m.entropy.expect("the actor was updated") as f64;
+        // The premise: the gradient is far from 0, so its sign and Adam's step are clear.
+        assert!(
+            (mean_log_pi + h0).abs() > 0.1,
+            "{algo}: mean log pi {mean_log_pi}"
+        );
+        let g = -(alpha0 as f64) * (mean_log_pi + h0);
+        let (t, m1, v1) = alpha_opt(&e);
+        assert_eq!(t, 1, "{algo}: one step of alpha's Adam");
+        assert!(
+            (m1 - b1 * g).abs() <= 1e-6 * (b1 * g).abs(),
+            "{algo}: first moment {m1}, want (1 - beta1) g = {} (g = {g})",
+            b1 * g
+        );
+        assert!(
+            (v1 - b2 * g * g).abs() <= 1e-6 * b2 * g * g,
+            "{algo}: second moment {v1}, want (1 - beta2) g^2 = {}",
+            b2 * g * g
+        );
+        eprintln!(
+            "{algo}: g = {g:.6}, moment errors {:.1e} and {:.1e}, step error {:.1e} lr",
+            (m1 / (b1 * g) - 1.0).abs(),
+            (v1 / (b2 * g * g) - 1.0).abs(),
+            (((m.alpha as f64).ln() - (alpha0 as f64).ln()) + lr * g.signum()).abs() / lr
+        );
+        let step = (m.alpha as f64).ln() - (alpha0 as f64).ln();
+        let want = -lr * g.signum();
+        assert!(
+            (step - want).abs() <= 1e-3 * lr,
+            "{algo}: log alpha moved {step:.4e}, Adam's first step is {want:.4e}"
+        );
+        assert_eq!(m.alpha, e.alpha());
+    }
 }
 
 #[test]
@@ -314,4 +397,134 @@ fn actor_gradients_match_finite_differences() {
             );
         }
     }
+}
+
+/// A PointReach-v0 run (the trainer's own loop, 10,000 uniformly random steps, no update)
+/// read back from its replay buffer, slot by slot, against the task's definition
+/// (`src/envs/toy.rs`): `p' = clip(p + 0.1 clip(a), -1, 1)` and the goal kept, reward
+/// `-|p' - g| / 0.1`, `terminated` exactly when `|p' - g| < 0.05` (the goal reached),
+/// `truncated` exactly at the 50th step of an episode not ended before (the time limit:
+/// not terminated), and within an episode `next_obs[i] == obs[i + 1]`. A stored
+/// post-reset observation breaks the dynamics at each episode's end (a new goal), and a
+/// time limit stored as terminated breaks the `terminated` check.
+#[test]
+fn a_point_reach_run_stores_what_the_task_did() {
+    const STEPS: usize = 10_000;
+    let mut spec = small(Algo::Sac);
+    spec.random_steps = STEPS;
+    spec.learning_starts = STEPS;
+    let mut t = Trainer::in_memory(RunConfig::new("PointReach-v0", spec, 13, STEPS)).unwrap();
+    for _ in 0..STEPS {
+        t.train_step().unwrap();
+    }
+    assert_eq!(t.engine().updates(), 0);
+    let r = t.replay();
+    assert_eq!(r.len(), STEPS);
+    let (mut elapsed, mut terminations, mut truncations) = (0, 0, 0);
+    for i in 0..STEPS {
+        let tr = r.transition(i).unwrap();
+        let (o, a, o2) = (to64(tr.obs), to64(tr.act), to64(tr.next_obs));
+        elapsed += 1;
+        for j in 0..2 {
+            let p2 = (o[j] + 0.1 * a[j].clamp(-1.0, 1.0)).clamp(-1.0, 1.0);
+            assert!(
+                (o2[j] - p2).abs() < 1e-6,
+                "slot {i}: p'[{j}] {} vs {p2}",
+                o2[j]
+            );
+            assert_eq!(
+                o2[j + 2],
+                o[j + 2],
+                "slot {i}: the goal changed within a step"
+            );
+        }
+        let dist = ((o2[0] - o2[2]).powi(2) + (o2[1] - o2[3]).powi(2)).sqrt();
+        assert!(
+            (tr.reward as f64 + dist / 0.1).abs() < 1e-4,
+            "slot {i}: reward {} at distance {dist}",
+            tr.reward
+        );
+        // Distances within f32 rounding of the threshold are not judged.
+        if (dist - 0.05).abs() > 1e-6 {
+            assert_eq!(tr.terminated, dist < 0.05, "slot {i}: distance {dist}");
+        }
+        assert_eq!(
+            tr.truncated,
+            !tr.terminated && elapsed == 50,
+            "slot {i}: step {elapsed} of its episode"
+        );
+        if tr.terminated || tr.truncated {
+            terminations += tr.terminated as usize;
+            truncations += tr.truncated as usize;
+            elapsed = 0;
+        } else if i + 1 < STEPS {
+            assert_eq!(r.transition(i + 1).unwrap().obs, tr.next_obs, "slot {i}");
+        }
+    }
+    // The premise: both ends occur (about 4% of random episodes reach the goal).
+    assert!(
+        terminations >= 3 && truncations >= 100,
+        "{terminations} reached, {truncations} timed out"
+    );
+}
+
+fn to64(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+/// An InvertedPendulum-v5 run (uniformly random actions, no update; the pole falls within
+/// tens of steps) read back from its replay buffer: `terminated` exactly when the stored
+/// `next_obs` has the pole past 0.2 rad (Gymnasium's rule), reward `1 - terminated`, never
+/// truncated (the limit is 1000 steps), `next_obs[i] == obs[i + 1]` within an episode,
+/// and each slot's stored physics state, stepped with its stored action in a fresh
+/// simulator, gives its stored `next_obs`. A post-reset observation stored as `next_obs`
+/// has the pole upright (|angle| <= 0.01) with `terminated` set, and fails here.
+#[cfg(feature = "mujoco")]
+#[test]
+fn an_inverted_pendulum_run_stores_its_falls() {
+    const STEPS: usize = 600;
+    let mut spec = small(Algo::Sac);
+    spec.random_steps = STEPS;
+    spec.learning_starts = STEPS;
+    let mut cfg = RunConfig::new("InvertedPendulum-v5", spec, 17, STEPS);
+    cfg.store_states = true;
+    let mut t = Trainer::in_memory(cfg).unwrap();
+    for _ in 0..STEPS {
+        t.train_step().unwrap();
+    }
+    let r = t.replay();
+    let mut sim = opac::envs::make("InvertedPendulum-v5").unwrap();
+    let mut obs = vec![0.0; 4];
+    sim.reset(Some(0), &mut obs);
+    let mut falls = 0;
+    for i in 0..STEPS {
+        let tr = r.transition(i).unwrap();
+        let o2 = to64(tr.next_obs);
+        let angle = o2[1].abs();
+        if (angle - 0.2).abs() > 1e-6 {
+            assert_eq!(tr.terminated, angle > 0.2, "slot {i}: pole at {angle} rad");
+        }
+        assert_eq!(tr.reward, if tr.terminated { 0.0 } else { 1.0 }, "slot {i}");
+        assert!(!tr.truncated, "slot {i}: truncated within 1000 steps");
+        let (qpos, qvel) = r.phys_state(i).unwrap();
+        let state = opac::envs::PhysState {
+            qpos: qpos.to_vec(),
+            qvel: qvel.to_vec(),
+        };
+        sim.set_state(&state, &mut obs).unwrap();
+        let step = sim.step(&to64(tr.act), &mut obs).unwrap();
+        for (j, (s, o)) in obs.iter().zip(&o2).enumerate() {
+            assert!(
+                (s - o).abs() < 1e-5,
+                "slot {i}: next_obs[{j}] {o}, simulated {s}"
+            );
+        }
+        assert_eq!(step.terminated, tr.terminated, "slot {i}");
+        if tr.terminated {
+            falls += 1;
+        } else if i + 1 < STEPS {
+            assert_eq!(r.transition(i + 1).unwrap().obs, tr.next_obs, "slot {i}");
+        }
+    }
+    assert!(falls >= 10, "{falls} falls in {STEPS} random steps");
 }
