@@ -318,12 +318,14 @@ fn actor_loss_and_its_gradient_are_the_papers_computed_by_hand() {
         );
 
         let (loss, _) = e.actor_loss::<Train>(&batch.obs, BATCH, kappa.as_ref());
-        let grads = loss.backward();
+        // A parameter the loss does not reach has no gradient on the tape: 0, as the
+        // update's own read (`get_or_alloc_mut`) gives it.
+        let mut grads = loss.backward();
         let tape: Vec<Vec<f32>> = e
             .actor
             .params()
             .iter()
-            .map(|p| grads.get(*p).as_vec())
+            .map(|p| grads.get_or_alloc_mut(*p).expect("CPU allocation").to_vec())
             .collect();
         let fd = hand_gradient(&e, &obs, kappa64.as_deref(), objective(algo));
         let names = e.actor.param_names("actor");
@@ -466,23 +468,29 @@ fn perturb(net: &mut Mlp, sd: f32, rng: &mut ChaCha8Rng) {
 /// The TD target by hand, Eq. 11 with errata E8 and E16:
 /// `y = c r + gamma (1 - d) (rule(Q'_1..Q'_M)(s', a') - alpha log pi(a~|s'))` (the soft
 /// term for OPAC and SAC only), `a~` from the target actor (OPAC, TD3, TADD) or the
-/// online actor (SAC), `a' = clip(a~)` to the box (the smoothing noise is off here: it is
-/// `add_noise`'s, checked below), and the rule written out: OPAC the mean of the two
+/// online actor (SAC), `a' = clip(a~ + clip(eta, +-0.5 scale))` to the box with
+/// `eta ~ N(0, (0.2 scale)^2)` (Table 4's smoothing; none for SAC), `log pi` at the
+/// un-noised `a~` (A.3's closing note), and the rule written out: OPAC the mean of the two
 /// smallest of three (Sec. 6, `mst`), SAC and TD3 `min(Q'_1, Q'_2)`, TADD `beta min(Q'_1,
 /// Q'_2) + (1 - beta) mean_k Q'_3^(k)` over critic 3's last K target networks (A.5). Every
 /// target network is first pushed away from its online one (and TADD's snapshots from
 /// each other), so that a target through the wrong network cannot pass. Rewards are
-/// scaled by `c = 2`, and every fourth row is terminated. Tolerance: `1e-5 (1 + |y|)`
+/// scaled by `c = 2`, and every fourth row is terminated. The engine's draws are taken
+/// to be, in order, `n |A|` standard normals `kappa` for a Gaussian actor's sample, then
+/// `n |A|` for the smoothing noise, row-major; the check runs once without the
+/// smoothing noise (so that a wrong order cannot hide a wrong target) and once with it. Tolerance: `1e-5 (1 + |y|)`
 /// (f32 against f64; measured at most 3.4e-7 of `1 + |y|`).
 #[test]
 fn td_targets_are_the_papers_computed_by_hand() {
     const C: f64 = 2.0;
-    for algo in Algo::ALL {
+    for (algo, smoothing) in Algo::ALL.into_iter().flat_map(|a| [(a, false), (a, true)]) {
         let mut spec = Spec::preset(algo);
         spec.hidden = vec![16, 16];
         spec.batch_size = BATCH;
         spec.init_alpha = 0.5;
-        spec.policy_noise = 0.0;
+        if !smoothing {
+            spec.policy_noise = 0.0;
+        }
         spec.reward_scale = C;
         let mut e = Engine::new(spec, OBS_DIM, &LOW, &HIGH, 51).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(52);
@@ -512,8 +520,22 @@ fn td_targets_are_the_papers_computed_by_hand() {
         let batch = replay.sample(BATCH, &mut rng);
         assert!(batch.terminated.contains(&1.0) && batch.terminated.contains(&0.0));
 
-        // The target's draws: the next n |A| standard normals of the engine's generator.
-        let kappa = kappa_for(&e, &mut e.rng.clone(), BATCH).map(|k| to64(&k));
+        // The target's draws from the engine's generator: kappa, then the smoothing noise.
+        let mut draws = e.rng.clone();
+        let kappa = kappa_for(&e, &mut draws, BATCH).map(|k| to64(&k));
+        let b = box64();
+        let (sd, clip) = (e.spec.policy_noise, e.spec.noise_clip);
+        let eta: Vec<f64> = (0..BATCH * ACT_DIM)
+            .map(|i| {
+                if sd == 0.0 {
+                    return 0.0;
+                }
+                let s = b.scale(i % ACT_DIM);
+                let z = draws.sample::<f32, _>(StandardNormal) as f64;
+                (z * sd * s).clamp(-clip * s, clip * s)
+            })
+            .collect();
+        assert_eq!(sd > 0.0, smoothing && algo != Algo::Sac);
         let actor = match algo {
             Algo::Sac => Actor64::of(&e.actor),
             _ => Actor64::of(e.actor_target.as_ref().expect("a target actor")),
@@ -525,7 +547,6 @@ fn td_targets_are_the_papers_computed_by_hand() {
             .map(|h| h.iter().map(Net64::of).collect())
             .unwrap_or_default();
         let (gamma, alpha, beta) = (e.spec.gamma, e.alpha() as f64, e.spec.tadd_beta);
-        let b = box64();
         let want: Vec<f64> = (0..BATCH)
             .map(|i| {
                 let s2 = to64(&batch.next_obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
@@ -534,7 +555,7 @@ fn td_targets_are_the_papers_computed_by_hand() {
                 let a: Vec<f64> = a
                     .iter()
                     .enumerate()
-                    .map(|(j, x)| x.clamp(b.low[j], b.high[j]))
+                    .map(|(j, x)| (x + eta[i * ACT_DIM + j]).clamp(b.low[j], b.high[j]))
                     .collect();
                 let sa: Vec<f64> = s2.iter().chain(&a).copied().collect();
                 let q: Vec<f64> = targets.iter().map(|t| t.forward(&sa)[0]).collect();
@@ -569,11 +590,12 @@ fn td_targets_are_the_papers_computed_by_hand() {
             worst = worst.max(err);
             assert!(
                 err <= 1e-5,
-                "{algo} row {i} (terminated {}): engine's target {g}, by hand {w}",
+                "{algo} (smoothing {smoothing}) row {i} (terminated {}): engine's target \
+                 {g}, by hand {w}",
                 batch.terminated[i]
             );
         }
-        eprintln!("{algo}: worst target error {worst:.2e}");
+        eprintln!("{algo} (smoothing {smoothing}): worst target error {worst:.2e}");
     }
 }
 
@@ -755,10 +777,12 @@ fn add_noise_clips_to_the_box() {
                 .filter(move |(i, _)| i % ACT_DIM == j && (i / ACT_DIM < half) == upper)
                 .map(|(_, v)| *v)
         };
-        assert!(a
+        let outside = a
             .iter()
             .enumerate()
-            .all(|(i, v)| i % ACT_DIM != j || (lo..=hi).contains(v)));
+            .filter(|(i, v)| i % ACT_DIM == j && !(lo..=hi).contains(*v))
+            .count();
+        assert_eq!(outside, 0, "entry {j}: actions outside [{lo}, {hi}]");
         for (upper, face) in [(true, hi), (false, lo)] {
             let on_face = column(upper).filter(|v| *v == face).count() as f64 / half as f64;
             assert!(
