@@ -108,10 +108,40 @@ fn writing(dir: &Path, since: SystemTime) -> bool {
     })
 }
 
+/// SIGKILLs the sweep's process group, then waits until no live process is left in it:
+/// the sweep's trainers are its children, and one that has not yet died when the sweep
+/// is restarted still holds its run folder's lock, so the restarted sweep would find the
+/// run taken (seen once under load as "the sweep ended before its kill").
 fn kill_group(child: &mut Child) {
-    let pgid = format!("-{}", child.id());
-    let _ = Command::new("kill").args(["-KILL", "--", &pgid]).status();
+    let pgid = child.id();
+    let _ = Command::new("kill")
+        .args(["-KILL", "--", &format!("-{pgid}")])
+        .status();
     child.wait().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while live_in_group(pgid) {
+        assert!(Instant::now() < deadline, "group {pgid} still alive after 30 s");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Whether a process other than a zombie (which holds no files, so no lock) is in the
+/// process group `pgid`, read from /proc/PID/stat (state is field 3, pgrp field 5).
+fn live_in_group(pgid: u32) -> bool {
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return false;
+    };
+    entries.flatten().any(|e| {
+        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+            return false;
+        };
+        // The command name in parentheses may hold spaces; the fields follow its ')'.
+        let Some((_, rest)) = stat.rsplit_once(')') else {
+            return false;
+        };
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        fields.len() > 2 && fields[0] != "Z" && fields[2] == pgid.to_string()
+    })
 }
 
 fn wait_ok(mut child: Child, what: &str) {
