@@ -490,6 +490,26 @@ mod tests {
         assert!(rule.apply_rows(&[1.0; 5], &mut out).is_err());
     }
 
+    // The names are a contract: CLI flags, JSON (serde's lowercase) and report labels.
+    #[test]
+    fn names_parse_print_and_serialise_alike() {
+        let names = ["min", "mst", "mean", "tadd"];
+        for (kind, name) in RuleKind::ALL.into_iter().zip(names) {
+            assert_eq!(kind.name(), name);
+            assert_eq!(kind.to_string(), name);
+            assert_eq!(name.parse::<RuleKind>().unwrap(), kind);
+            assert_eq!(serde_json::to_string(&kind).unwrap(), format!("\"{name}\""));
+        }
+        let rule = TargetRule::new(RuleKind::Mst, 3, 0.5).unwrap();
+        assert_eq!(rule.to_string(), "mst(M=3)");
+        let rule = TargetRule::new(RuleKind::Tadd, 4, 0.95).unwrap();
+        assert_eq!(rule.to_string(), "tadd(M=4, beta=0.95)");
+        assert_eq!(
+            (rule.kind(), rule.n_values(), rule.beta()),
+            (RuleKind::Tadd, 4, 0.95)
+        );
+    }
+
     #[test]
     fn rows() {
         let rule = TargetRule::new(RuleKind::Mst, 3, 0.0).unwrap();
@@ -497,6 +517,16 @@ mod tests {
         rule.apply_rows(&[1.0, 2.0, 3.0, 9.0, -9.0, 0.0], &mut out)
             .unwrap();
         assert_eq!(out, [1.5, -4.5]);
+        // A batch is refused when it is not whole rows, or when its rows do not match
+        // the output, each on its own.
+        let ragged = |len: usize, rows: usize| {
+            let mut out = vec![0.0; rows];
+            rule.apply_rows(&vec![1.0; len], &mut out)
+        };
+        let refusal = |len| Err(TargetError::RaggedBatch { len, m: 3 });
+        assert_eq!(ragged(7, 2), refusal(7)); // 7 / 3 = 2 rows, but not whole
+        assert_eq!(ragged(9, 2), refusal(9)); // whole rows, but 3 of them
+        assert_eq!(ragged(6, 2), Ok(()));
         assert_eq!(td_target(1.0, 0.99 * (1.0 - 1.0), 5.0), 1.0);
         assert_eq!(td_target(1.0, 0.5, 4.0), 3.0);
     }
