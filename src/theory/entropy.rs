@@ -118,6 +118,30 @@ mod tests {
         assert!(log_one_minus_tanh_sq(400.0).is_finite());
     }
 
+    // The correction's quadrature spans +-14 sigma around mu whatever sigma is: checked
+    // against the same expectation in the standard variable z = (u - mu) / sigma, from
+    // a narrow policy (sigma = 0.001, whose mass a range off by a constant would put in
+    // one panel) to a wide one.
+    #[test]
+    fn tanh_correction_follows_the_policys_scale() {
+        for (mu, sigma, s) in [(0.3, 0.001, 1.0f64), (0.0, 0.05, 3.0), (-1.0, 1.5, 1.0)] {
+            let p = PolicyModel::new(mu, sigma, 0.2, 0.0, 0.5).unwrap();
+            let phi = |z: f64| (-0.5 * z * z).exp() / (2.0 * PI).sqrt();
+            let correction = integrate(
+                |z| log_one_minus_tanh_sq(mu + sigma * z) * phi(z),
+                -14.0,
+                14.0,
+                2800,
+            );
+            let want = log_pi_sac_a4(&p) - s.ln() - correction;
+            let got = log_pi_tanh_squashed(&p, s);
+            assert!(
+                (got - want).abs() < 1e-12 * want.abs().max(1.0),
+                "sigma {sigma}: {got} vs {want}"
+            );
+        }
+    }
+
     // The squashed density integrates to one over (-s, s): a wrong Jacobian would not.
     #[test]
     fn tanh_squashed_density_is_normalised() {
