@@ -120,7 +120,10 @@ fn kill_group(child: &mut Child) {
     child.wait().unwrap();
     let deadline = Instant::now() + Duration::from_secs(30);
     while live_in_group(pgid) {
-        assert!(Instant::now() < deadline, "group {pgid} still alive after 30 s");
+        assert!(
+            Instant::now() < deadline,
+            "group {pgid} still alive after 30 s"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
 }
