@@ -76,6 +76,15 @@ pub fn paper_error_tadd(model: &ErrorModel, t: &TaddModel) -> f64 {
 mod tests {
     use super::*;
 
+    // A.5 as printed, by hand: eps 0.3, gamma 0.9, beta 0.75, lambda 0.4 give
+    // -0.3 * 0.9 * 0.75 / 3 + 0.25 * 0.4 = -0.0675 + 0.1.
+    #[test]
+    fn tadd_error_as_printed_by_hand() {
+        let model = ErrorModel::new(3, 0.3, 0.9).unwrap();
+        let tadd = TaddModel::new(0.75, 0.4).unwrap();
+        assert!((paper_error_tadd(&model, &tadd) - 0.0325).abs() < 1e-15);
+    }
+
     #[test]
     fn paper_formulas_versus_composition() {
         let model = ErrorModel::new(3, 0.5, 0.99).unwrap();

@@ -230,6 +230,70 @@ mod tests {
         }
     }
 
+    /// Draws, seed and width (in standard errors) of the sampling check below.
+    const DRAWS: usize = 100_000;
+    const DRAW_SEED: u64 = 0x0b5e_ed01;
+    const DRAW_SIGMAS: f64 = 5.0;
+
+    // Each law's accessors, its standard deviation against quadrature, and its sampler
+    // against the law: mean, variance (standard error from the fourth moment) and the
+    // distribution function at three points, each within 5 standard errors of 100,000
+    // seeded draws (a false alarm below 1e-5 over the 15 checks).
+    #[test]
+    fn each_law_samples_what_it_describes() {
+        use rand::SeedableRng;
+        let s = 0.7;
+        let laws = [
+            (
+                ErrorLaw::uniform(s).unwrap(),
+                "uniform",
+                s / 3f64.sqrt(),
+                1.8,
+            ),
+            (ErrorLaw::normal(s).unwrap(), "normal", s, 3.0),
+            (
+                ErrorLaw::laplace(s).unwrap(),
+                "laplace",
+                s * 2f64.sqrt(),
+                6.0,
+            ),
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(DRAW_SEED);
+        for (law, name, sd, kurtosis) in laws {
+            assert_eq!((law.name(), law.scale()), (name, s));
+            assert!((law.std_dev() - sd).abs() < 1e-15, "{name}");
+            assert!((law.expect(|x| x * x).sqrt() - sd).abs() < 1e-12, "{name}");
+            let x: Vec<f64> = (0..DRAWS).map(|_| law.sample(&mut rng)).collect();
+            let n = DRAWS as f64;
+            let mean = x.iter().sum::<f64>() / n;
+            let var = x.iter().map(|v| v * v).sum::<f64>() / n;
+            assert!(
+                mean.abs() < DRAW_SIGMAS * sd / n.sqrt(),
+                "{name}: mean {mean}"
+            );
+            let var_se = sd * sd * ((kurtosis - 1.0) / n).sqrt();
+            assert!(
+                (var - sd * sd).abs() < DRAW_SIGMAS * var_se,
+                "{name}: variance {var}"
+            );
+            for at in [-0.8 * s, -s / 3.0, s / 2.0] {
+                let p = law.cdf(at);
+                let below = x.iter().filter(|&&v| v <= at).count() as f64 / n;
+                let se = (p * (1.0 - p) / n).sqrt();
+                assert!(
+                    (below - p).abs() < DRAW_SIGMAS * se,
+                    "{name}: P(Y <= {at}) {below} vs {p}"
+                );
+            }
+            if name == "uniform" {
+                assert!(
+                    x.iter().all(|v| v.abs() <= s),
+                    "{name}: a draw outside [-eps, eps]"
+                );
+            }
+        }
+    }
+
     // Known values: E[min of 2 N(0,1)] = -1/sqrt(pi); E[min of 3] = -3/(2 sqrt(pi));
     // for Laplace(b), E[min of 2] = -3b/4. The normal tolerance is set by statrs' erf,
     // whose CDF carries errors of order 1e-12 that the quadrature accumulates.
