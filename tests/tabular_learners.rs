@@ -272,6 +272,49 @@ fn unknown_learner_names_are_refused() {
     }
 }
 
+// Each bound of the initial values on its own: finite, and at most MAX_INIT in size.
+#[test]
+fn initial_values_are_checked_at_their_bounds() {
+    use opac::tabular::learner::MAX_INIT;
+    for ok in [0.0, -3.5, MAX_INIT, -MAX_INIT] {
+        assert!(TableInit::Constant(ok).validate().is_ok(), "{ok}");
+        assert!(
+            TableInit::Uniform {
+                half_width: ok.abs()
+            }
+            .validate()
+            .is_ok(),
+            "{ok}"
+        );
+    }
+    for bad in [
+        f64::NAN,
+        f64::INFINITY,
+        -f64::INFINITY,
+        2.0 * MAX_INIT,
+        -2.0 * MAX_INIT,
+    ] {
+        assert!(
+            matches!(
+                TableInit::Constant(bad).validate(),
+                Err(TabularError::BadInit(_))
+            ),
+            "{bad}"
+        );
+    }
+    assert!(TableInit::Zeros.validate().is_ok());
+}
+
+// The schedules' descriptions, as the tabular report prints them.
+#[test]
+fn schedules_describe_their_formula() {
+    assert_eq!(
+        Schedule::robbins_monro(0.8).unwrap().describe(),
+        "1/(n+1)^0.8"
+    );
+    assert_eq!(Schedule::constant(0.1).unwrap().describe(), "constant 0.1");
+}
+
 #[test]
 fn bad_learner_parameters_are_refused() {
     let mdp = mdp();
