@@ -269,6 +269,7 @@ fn unknown_learner_names_are_refused() {
     );
     for k in LearnerKind::ALL {
         assert_eq!(k.name().parse::<LearnerKind>().unwrap(), k);
+        assert_eq!(k.to_string(), k.name());
     }
 }
 
@@ -424,4 +425,15 @@ fn behaviour_policy_is_greedy_on_the_mean_of_the_tables() {
         seen[t1.act(1, &mut rng)] += 1;
     }
     assert!(seen.iter().all(|&c| c > 50), "{seen:?}");
+    // With epsilon = 0.3 the greedy action's share is 1 - 0.3 + 0.3 / 3 = 0.8: within
+    // 5 standard errors (0.0028 each) of 20,000 seeded draws; exploring always, or never,
+    // is 0.47 or 0.2 away.
+    const DRAWS: usize = 20_000;
+    let mut p = params();
+    p.epsilon = 0.3;
+    let mut t3 = Tables::new(&mdp(), 3, &p, &mut rng_for(0, 0)).unwrap();
+    t3.q_mut().assign(t.q());
+    let greedy = (0..DRAWS).filter(|_| t3.act(1, &mut rng) == 1).count() as f64 / DRAWS as f64;
+    let se = (0.8f64 * 0.2 / DRAWS as f64).sqrt();
+    assert!((greedy - 0.8).abs() < 5.0 * se, "greedy share {greedy}");
 }
