@@ -215,6 +215,28 @@ fn maxmin_takes_the_max_over_actions_of_the_min_over_tables() {
     assert_eq!(seen, [true; 3], "every table gets picked");
 }
 
+// The next state's values come from its own row of the table: large values in another
+// state's row, or the max at the row's first action, must not move the target.
+#[test]
+fn targets_read_only_the_next_states_row() {
+    let mut t = tables(&MAXMIN_NEXT, &HERE);
+    for a in 1..3 {
+        for i in 0..3 {
+            t.q_mut()[[0, a, i]] = 100.0;
+        }
+    }
+    let mut l = MaxminQ::new(t).unwrap();
+    let info = l.update(&T, &mut rng_for(1, 1));
+    assert_abs_diff_eq!(info.target, 1.0 + GAMMA * 2.0, epsilon = 1e-12);
+    let mut t = tables(&[[9.0, 5.0, 2.0]], &HERE[..1]);
+    for a in 1..3 {
+        t.q_mut()[[0, a, 0]] = 100.0;
+    }
+    let mut l = QLearning { tables: t };
+    let info = l.update(&T, &mut rng_for(1, 1));
+    assert_abs_diff_eq!(info.target, 1.0 + GAMMA * 9.0, epsilon = 1e-12);
+}
+
 #[test]
 fn schedules_follow_their_formulas_and_validate() {
     let rm = Schedule::robbins_monro(0.75).unwrap();
