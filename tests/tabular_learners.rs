@@ -237,6 +237,33 @@ fn targets_read_only_the_next_states_row() {
     assert_abs_diff_eq!(info.target, 1.0 + GAMMA * 9.0, epsilon = 1e-12);
 }
 
+/// Draws and seed of the tie-breaking check below.
+const TIE_DRAWS: usize = 6000;
+const TIE_SEED: u64 = 77;
+
+// argmax breaks ties uniformly at random among the tied actions only: each of three
+// tied actions within 5 standard errors (0.0061) of 1/3 over 6,000 seeded draws, two
+// tied ones of 1/2, and the strictly largest always.
+#[test]
+fn greedy_breaks_ties_uniformly() {
+    let next = [[2.0, 2.0, 2.0], [3.0, 3.0, 1.0], [0.0, 4.0, 1.0]];
+    let t = tables(&next, &HERE);
+    let mut rng = rng_for(TIE_SEED, 0);
+    for (i, tied) in [(0, vec![0, 1, 2]), (1, vec![0, 1]), (2, vec![1])] {
+        let mut seen = [0usize; 3];
+        for _ in 0..TIE_DRAWS {
+            seen[t.greedy(i, 1, &mut rng)] += 1;
+        }
+        let p = 1.0 / tied.len() as f64;
+        let se = (p * (1.0 - p) / TIE_DRAWS as f64).sqrt();
+        for (a, &count) in seen.iter().enumerate() {
+            let want = if tied.contains(&a) { p } else { 0.0 };
+            let share = count as f64 / TIE_DRAWS as f64;
+            assert!((share - want).abs() <= 5.0 * se, "table {i}: {seen:?}");
+        }
+    }
+}
+
 #[test]
 fn schedules_follow_their_formulas_and_validate() {
     let rm = Schedule::robbins_monro(0.75).unwrap();

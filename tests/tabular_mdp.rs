@@ -82,10 +82,13 @@ fn max_bias_mdp_has_the_books_optimal_values() {
         12,
         "2 actions in A + 10 in B"
     );
+    assert_eq!(mdp.terminal(), &[false, false, true]);
     assert!(matches!(
         FiniteMdp::max_bias(1, gamma),
         Err(TabularError::TooFewBActions(1))
     ));
+    // Two actions in B, the fewest, are enough.
+    assert_eq!(FiniteMdp::max_bias(2, gamma).unwrap().actions_at(1), 2);
 }
 
 #[test]
