@@ -486,18 +486,16 @@ impl FiniteMdp {
         };
         let total = self.backup_bound(threshold) as u64;
         progress.set_total(total);
-        let mut done = 0;
         for iterations in 1..=MAX_SOLVER_ITERATIONS {
             let next = self.backup(&q, policy);
             let change = (&next - &q).iter().fold(0.0f64, |m, d| m.max(d.abs()));
             q = next;
             // Rounding may take a backup more than the bound: the count stops at it.
-            if done < total {
+            if iterations as u64 <= total {
                 progress.advance(1);
-                done += 1;
             }
             if change <= threshold {
-                progress.advance(total - done);
+                progress.advance(total - (iterations as u64).min(total));
                 return Ok(Solution {
                     q,
                     iterations,
@@ -655,4 +653,66 @@ fn build_alias_tables(p: &Array3<f64>) -> (Array3<f64>, Array3<u32>) {
         }
     }
     (prob, idx)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::progress::testing::Recorder;
+
+    /// One state and one action, reward 1 (mean), looping on itself: backup k gives
+    /// `q_k = (1 - gamma^k) / (1 - gamma)` and changes q by `gamma^(k-1)`.
+    fn self_loop(gamma: f64) -> FiniteMdp {
+        FiniteMdp::new(
+            Array3::ones((1, 1, 1)),
+            Array2::ones((1, 1)),
+            Array2::from_elem((1, 1), RewardNoise::None),
+            vec![false],
+            gamma,
+            StartState::Uniform,
+        )
+        .unwrap()
+    }
+
+    // At gamma 0.9 and tol 1e-3 the rule `change <= tol (1 - gamma) / gamma = 1.11e-4`
+    // first holds at backup 88 (0.9^87 = 1.04e-4, 0.9^86 = 1.15e-4), where the error
+    // 10 * 0.9^88 = 9.3e-4 is within tol (at backup 87 it would be 1.04e-3). The bound
+    // 1 + ceil(ln(1.11e-4) / ln 0.9) is 88 too: one advance per backup, then the rest
+    // (none) at once.
+    #[test]
+    fn value_iteration_stops_at_the_first_backup_its_bound_allows() {
+        let progress = Recorder::default();
+        let solution = self_loop(0.9)
+            .value_iteration_with_progress(1e-3, &progress)
+            .unwrap();
+        assert_eq!(solution.iterations, 88);
+        let error = (solution.q[[0, 0]] - 10.0).abs();
+        assert!((9.3e-4..=1e-3).contains(&error), "{error}");
+        assert_eq!(progress.counts(), vec![(88, 88, 89)]);
+        // Rewards of 0 converge at the first backup, and the bound says so.
+        let mut zero = self_loop(0.9);
+        zero.reward_mean.fill(0.0);
+        let progress = Recorder::default();
+        let solution = zero.value_iteration_with_progress(1e-3, &progress).unwrap();
+        assert_eq!(solution.iterations, 1);
+        assert_eq!(progress.counts(), vec![(1, 1, 2)]);
+    }
+
+    // A terminal state's values are 0 whatever its reward and transitions say.
+    #[test]
+    fn terminal_states_are_worth_nothing() {
+        let mdp = FiniteMdp::new(
+            Array3::from_elem((2, 2, 2), 0.5),
+            Array2::from_elem((2, 2), 1.0),
+            Array2::from_elem((2, 2), RewardNoise::None),
+            vec![false, true],
+            0.5,
+            StartState::Uniform,
+        )
+        .unwrap();
+        let q = mdp.value_iteration(1e-12).unwrap().q;
+        assert_eq!(q.row(1).to_vec(), vec![0.0, 0.0]);
+        // Q(0, a) = 1 + 0.5 (0.5 V(0) + 0.5 * 0) with V(0) = Q(0, a): 4/3.
+        assert!((q[[0, 0]] - 4.0 / 3.0).abs() < 1e-11, "{q}");
+    }
 }
