@@ -62,6 +62,19 @@ fn policy_evaluation_matches_the_hand_solved_two_state_mdp() {
         two_state().policy_evaluation(&bad, 1e-12),
         Err(TabularError::RowSum { s: 0, .. })
     ));
+    // Each entry must be a probability on its own: not negative, not infinite, not NaN
+    // (an infinite entry fails the sum too, so the entry's check is what names it).
+    for p in [-0.5, f64::INFINITY, f64::NAN] {
+        let rest = if p.is_finite() { 1.0 - p } else { 0.0 };
+        let bad = array![[1.0, 0.0], [rest, p]];
+        assert!(
+            matches!(
+                two_state().policy_evaluation(&bad, 1e-12),
+                Err(TabularError::BadProbability { s: 1, a: 1, .. })
+            ),
+            "{p}"
+        );
+    }
 }
 
 #[test]
