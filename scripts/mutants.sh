@@ -4,6 +4,8 @@
 #
 #   scripts/mutants.sh [PART ...]     (default: every part, in the order below)
 #   scripts/mutants.sh --list [PART]  the mutants of a part, without building
+#   scripts/mutants.sh --iterate PART  only the mutants not caught by the part's last run
+#                                      (after sharpening tests for its missed ones)
 #
 # Parts: each mutates its files (only the named functions, where a file holds more than
 # the part is about) under the smallest feature set that builds them, and runs only the
@@ -72,17 +74,26 @@ if [ "${1:-}" = "--list" ]; then
     exit 0
 fi
 
+iterate=()
+if [ "${1:-}" = "--iterate" ]; then
+    iterate=(--iterate)
+    shift
+fi
 parts=("$@")
 [ ${#parts[@]} -gt 0 ] || parts=(targets theory tabular engine envs)
 for part in "${parts[@]}"; do
     args=$(part_args "$part")
     out="$root/target/mutants/$part"
     mkdir -p "$out"
+    # An iteration writes only what it tested; keep the earlier run's lists beside it.
+    if [ ${#iterate[@]} -gt 0 ] && [ -d "$out/mutants.out" ]; then
+        rm -rf "$out/previous" && cp -r "$out/mutants.out" "$out/previous"
+    fi
     start=$(date +%s)
     status=0
     # -j 1: one build at a time on two cores. Missed mutants exit 2, timeouts 3: read on.
     # shellcheck disable=SC2086
-    cargo mutants -j 1 --no-shuffle -o "$out" ${args% -- *} -- ${args#* -- } || status=$?
+    cargo mutants -j 1 --no-shuffle "${iterate[@]}" -o "$out" ${args% -- *} -- ${args#* -- } || status=$?
     case $status in 0 | 2 | 3) ;; *) echo "mutants.sh: cargo mutants failed ($status)" >&2; exit "$status" ;; esac
     seconds=$(($(date +%s) - start))
     "$root/scripts/mutants-table.py" "$out/mutants.out" "$part" "$seconds"
