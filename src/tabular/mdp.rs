@@ -689,6 +689,17 @@ mod tests {
         let error = (solution.q[[0, 0]] - 10.0).abs();
         assert!((9.3e-4..=1e-3).contains(&error), "{error}");
         assert_eq!(progress.counts(), vec![(88, 88, 89)]);
+        // A reward of 3 scales the first change: 3 * 0.9^(k-1) <= 1.11e-4 first at
+        // backup 98, and the bound 1 + ceil(ln(1.11e-4 / 3) / ln 0.9) is 98 too.
+        let mut three = self_loop(0.9);
+        three.reward_mean.fill(3.0);
+        let progress = Recorder::default();
+        let solution = three
+            .value_iteration_with_progress(1e-3, &progress)
+            .unwrap();
+        assert_eq!(solution.iterations, 98);
+        assert!((solution.q[[0, 0]] - 30.0).abs() <= 1e-3);
+        assert_eq!(progress.counts(), vec![(98, 98, 99)]);
         // Rewards of 0 converge at the first backup, and the bound says so.
         let mut zero = self_loop(0.9);
         zero.reward_mean.fill(0.0);
