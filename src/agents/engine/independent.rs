@@ -699,6 +699,14 @@ fn assert_noise(what: &str, z: &[f64], sd: f64, clipped: bool) {
 /// Draws per action entry in the statistical tests of the noise.
 const DRAWS: usize = 200_000;
 
+/// A small TD3 engine whose `add_noise` the noise tests draw from (its networks do not
+/// matter: `add_noise` reads only the action box).
+fn noise_engine() -> Engine {
+    let mut spec = Spec::preset(Algo::Td3);
+    spec.hidden = vec![4];
+    Engine::new(spec, OBS_DIM, &LOW, &HIGH, 60).unwrap()
+}
+
 /// `add_noise` at the centre of the box, where the box cannot bind (the noise is at most
 /// the clip, half a half-range, or its tail beyond 5 std has probability < 1e-6): for
 /// each of the three entries (half-ranges 1, 0.4, 1), the noise in half-range units has
@@ -713,9 +721,7 @@ const DRAWS: usize = 200_000;
 /// fails by hundreds of SE, a removed clip leaves 1.2% of the draws past it.
 #[test]
 fn add_noise_has_the_stated_mean_spread_and_clip() {
-    let mut spec = Spec::preset(Algo::Td3);
-    spec.hidden = vec![4];
-    let e = Engine::new(spec, OBS_DIM, &LOW, &HIGH, 60).unwrap();
+    let e = noise_engine();
     let b = box64();
     let mut rng = ChaCha8Rng::seed_from_u64(61);
     for (sd, clip) in [(0.2, Some(CLIP)), (0.2, None), (0.1, None)] {
@@ -750,9 +756,7 @@ fn add_noise_has_the_stated_mean_spread_and_clip() {
 /// 62; SE 0.15 percentage points).
 #[test]
 fn add_noise_clips_to_the_box() {
-    let mut spec = Spec::preset(Algo::Td3);
-    spec.hidden = vec![4];
-    let e = Engine::new(spec, OBS_DIM, &LOW, &HIGH, 60).unwrap();
+    let e = noise_engine();
     let b = box64();
     let mut rng = ChaCha8Rng::seed_from_u64(62);
     let half = DRAWS / 2;
