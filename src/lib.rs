@@ -20,6 +20,8 @@
 //!   - [`run_folder`]: the files a run leaves, written by the trainer and read by
 //!     everything else;
 //!   - [`experiments`]: sweeps, Slurm, reports and statistics.
+//! - feature `render` (implies `mujoco`): [`render`], headless pictures of the MuJoCo
+//!   tasks as Gymnasium draws them, PNG frames and GIFs (with `deep`, of a run's policy).
 //! - feature `cli` (default): [`cli`], the `opac` command line, a thin layer over the
 //!   library.
 //!
@@ -41,6 +43,8 @@ pub mod experiments;
 pub mod montecarlo;
 pub mod plot;
 pub mod progress;
+#[cfg(feature = "render")]
+pub mod render;
 pub mod resources;
 #[cfg(feature = "deep")]
 pub mod run_folder;

@@ -35,6 +35,13 @@ pub struct RolloutArgs {
     /// The actions: one a row, comma-separated, no header.
     #[arg(long)]
     pub actions: PathBuf,
+    /// Also draw the start and every step's state into this GIF (or, with --frames,
+    /// folder of PNGs): a MuJoCo task's pictures as Gymnasium's `render()` gives them.
+    #[arg(long)]
+    pub render: Option<PathBuf>,
+    /// The picture, with --render.
+    #[command(flatten)]
+    pub picture: crate::cli::render::RenderFlags,
 }
 
 /// Observations of all tasks are unbounded, as Gymnasium's `Box(-inf, inf)`.
@@ -138,25 +145,78 @@ fn quiet_broken_pipe(result: std::io::Result<()>) -> anyhow::Result<()> {
 
 /// Runs `opac rollout`: steps a task through the actions, one JSON line a step.
 pub fn run_rollout(args: RolloutArgs) -> anyhow::Result<()> {
+    if let Some(path) = args.render.clone() {
+        return rollout_rendered(args, path);
+    }
     let mut env = make(&args.env)?;
-    let obs_dim = env.spec().obs_dim;
-    // Read and check every input before touching the simulation or printing anything.
+    let mut obs = vec![0.0; env.spec().obs_dim];
+    let actions = start(env.as_mut(), &args, &mut obs)?;
+    rollout(env.as_mut(), &actions, &mut obs, &mut |_| Ok(()))
+}
+
+/// Reads and checks every input, then puts `env` in the start state; returns the actions.
+/// Nothing is printed or stepped before every input has been checked.
+fn start<E: Env + ?Sized>(
+    env: &mut E,
+    args: &RolloutArgs,
+    obs: &mut [f64],
+) -> anyhow::Result<Vec<Vec<f64>>> {
     let state = args.init.as_deref().map(read_state).transpose()?;
     let actions = read_actions(&args.actions, env.spec())?;
-    let mut obs = vec![0.0; obs_dim];
     match (state, args.seed) {
         (Some(state), _) => env
-            .set_state(&state, &mut obs)
-            .with_context(|| format!("the state in {}", args.init.unwrap().display()))?,
-        (None, seed) => env.reset(seed, &mut obs),
+            .set_state(&state, obs)
+            .with_context(|| format!("the state in {}", args.init.as_ref().unwrap().display()))?,
+        (None, seed) => env.reset(seed, obs),
     }
-    rollout(env.as_mut(), &actions, &mut obs)
+    Ok(actions)
+}
+
+/// `opac rollout --render`: the rollout, with a frame of the start and of every step.
+fn rollout_rendered(args: RolloutArgs, path: PathBuf) -> anyhow::Result<()> {
+    use crate::envs::mujoco::MujocoEnv;
+    use crate::render::{policy::checked_fps, Renderer};
+    let task = crate::envs::mujoco::Task::from_name(&args.env).ok_or_else(|| {
+        anyhow!(
+            "--render draws the six MuJoCo tasks; {} has no picture (opac envs lists the tasks)",
+            args.env
+        )
+    })?;
+    let size = args.picture.size()?;
+    let output = args.picture.output(path);
+    output.check(args.picture.force)?;
+    let mut env = MujocoEnv::new(task)?;
+    let fps = checked_fps(args.picture.fps, env.dt())?;
+    let mut obs = vec![0.0; env.spec().obs_dim];
+    let actions = start(&mut env, &args, &mut obs)?;
+    let mut renderer = Renderer::new(task, size, args.picture.camera)?;
+    let (_, frames) = output.write(size, fps, args.picture.force, |sink| {
+        let mut draw = |env: &mut MujocoEnv| -> Result<(), crate::render::RenderError> {
+            sink(renderer.frame(env)?)
+        };
+        draw(&mut env)?;
+        rollout(&mut env, &actions, &mut obs, &mut |env| Ok(draw(env)?))
+            .map_err(|e| crate::render::RenderError::Input(format!("{e:#}")))
+    })?;
+    eprintln!(
+        "{}: {frames} frames of {} at {fps} a second, {}x{}",
+        output.path().display(),
+        args.env,
+        size.width(),
+        size.height()
+    );
+    Ok(())
 }
 
 /// One JSON line a step, `t` counting from 0 (the action's row less one); stops after the
 /// last action or when the episode ends (termination, or truncation at the time limit, as
-/// Gymnasium's episodes do).
-fn rollout(env: &mut dyn Env, actions: &[Vec<f64>], obs: &mut [f64]) -> anyhow::Result<()> {
+/// Gymnasium's episodes do). `after_step` sees the environment after each step.
+fn rollout<E: Env + ?Sized>(
+    env: &mut E,
+    actions: &[Vec<f64>],
+    obs: &mut [f64],
+    after_step: &mut dyn FnMut(&mut E) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for (t, action) in actions.iter().enumerate() {
         let step = env.step(action, obs)?;
@@ -170,6 +230,7 @@ fn rollout(env: &mut dyn Env, actions: &[Vec<f64>], obs: &mut [f64]) -> anyhow::
             info_json(&step.info)
         );
         quiet_broken_pipe(writeln!(out, "{line}"))?;
+        after_step(env)?;
         if step.terminated || step.truncated {
             break;
         }

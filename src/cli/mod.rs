@@ -7,6 +7,7 @@ pub mod bench;
 pub mod envs;
 pub mod flags;
 pub mod progress;
+pub mod render;
 pub mod report;
 pub mod sweep;
 pub mod tabular;
@@ -45,6 +46,8 @@ pub enum Command {
     Train(Box<train::TrainArgs>),
     /// Evaluate the saved policy of a run folder.
     Eval(train::EvalArgs),
+    /// Draw a run's policy as an animated GIF or PNG frames (headless, through EGL).
+    Render(Box<render::RenderArgs>),
     /// Time the real training step of a preset on a task's shapes, part by part.
     Bench(bench::BenchArgs),
 }
@@ -61,6 +64,7 @@ pub fn main() -> i32 {
         Command::Tabular(args) => tabular::run(*args),
         Command::Train(args) => train::run(*args),
         Command::Eval(args) => train::eval(args),
+        Command::Render(args) => render::run(*args),
         Command::Bench(args) => bench::run(args),
     };
     match result {

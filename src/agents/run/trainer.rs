@@ -653,6 +653,22 @@ fn plot_curve(out: &Path, title: &str) -> Result<(), TrainError> {
     Ok(())
 }
 
+/// The saved policy of the run in `dir`: its configuration, a fresh environment of its
+/// task, and an engine holding the checkpoint's networks (no replay buffer, no
+/// optimisers), with the checkpoint's step. The memory for the networks and `episodes`
+/// evaluation episodes is checked first.
+pub fn load_policy(
+    dir: &Path,
+    episodes: usize,
+) -> Result<(RunConfig, Box<dyn Env>, Engine, usize), TrainError> {
+    let cfg = RunConfig::read(dir)?;
+    let env = crate::envs::make(&cfg.env)?;
+    check_memory(&cfg, env.as_ref(), false, episodes)?;
+    let mut engine = build_engine(&cfg, env.as_ref())?;
+    let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
+    Ok((cfg, env, engine, step))
+}
+
 /// Loads the policy of a saved run (its last checkpoint's networks, not its replay
 /// buffer) and evaluates it over `episodes` episodes seeded from `seed` (the run's own
 /// seed by default), counting the episodes on `progress`.
@@ -665,13 +681,8 @@ pub fn evaluate_run(
     if episodes == 0 {
         return Err(TrainError::Zero { what: "episodes" });
     }
-    let cfg = RunConfig::read(dir)?;
+    let (cfg, mut env, engine, step) = load_policy(dir, episodes)?;
     let seed = seed.unwrap_or(cfg.seed);
-    let mut env = crate::envs::make(&cfg.env)?;
-    // The networks alone: evaluating needs no replay buffer.
-    check_memory(&cfg, env.as_ref(), false, episodes)?;
-    let mut engine = build_engine(&cfg, env.as_ref())?;
-    let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
     progress.set_total(episodes as u64);
     let stats = evaluate_with_progress(&engine, env.as_mut(), episodes, seed, &mut || {
         progress.advance(1)

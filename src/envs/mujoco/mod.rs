@@ -209,6 +209,13 @@ impl MujocoEnv {
         &self.data
     }
 
+    /// The MuJoCo data, for the renderer (MuJoCo's scene update takes it mutably; it
+    /// writes no physics).
+    #[cfg(feature = "render")]
+    pub(crate) fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
     fn check_state(&self, state: &PhysState) -> Result<(), EnvError> {
         let (nq, nv, _) = self.task.sizes();
         for (what, values, want) in [("qpos", &state.qpos, nq), ("qvel", &state.qvel, nv)] {
