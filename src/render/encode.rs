@@ -12,7 +12,7 @@ use super::{FrameSize, RenderError};
 
 /// NeuQuant's sampling factor for a GIF's per-frame palette (1 best, 30 fastest); 10 is
 /// the gif crate's own suggestion.
-const GIF_QUANTISER_SPEED: i32 = 10;
+pub const GIF_QUANTISER_SPEED: i32 = 10;
 
 /// Players show GIF delays below 2/100 s as 10/100 s, so no frame is shorter.
 const GIF_MIN_DELAY_CS: f64 = 2.0;
