@@ -848,3 +848,20 @@ fn the_specs_noise_reaches_the_target_and_behaviour_actions() {
         assert_noise(&format!("behaviour action, entry {j}"), &z, 0.1, false);
     }
 }
+
+/// TADD keeps `K` snapshots of each critic past the second (Sec. 6's rule over the last
+/// `K` copies), and [`Engine::memory_estimate`] counts them: the estimate for TADD is the
+/// same spec's under `mst` plus `4 (M - 2) K` bytes a critic parameter. A critic of
+/// `(3 + 2) -> 4 -> 4 -> 1` units has `5*4 + 4 + 4*4 + 4 + 4 + 1 = 49` parameters.
+#[test]
+fn memory_estimate_counts_tadds_snapshots() {
+    const CRITIC_PARAMS: u64 = 49;
+    let mut tadd = Spec::preset(Algo::Tadd);
+    tadd.hidden = vec![4, 4];
+    let mut mst = tadd.clone();
+    mst.target_rule = crate::targets::RuleKind::Mst;
+    let (m, k) = (tadd.critics as u64, tadd.tadd_k as u64);
+    assert_eq!((m, k), (3, 5));
+    let extra = Engine::memory_estimate(&tadd, 3, 2) - Engine::memory_estimate(&mst, 3, 2);
+    assert_eq!(extra, 4 * CRITIC_PARAMS * (m - 2) * k);
+}
