@@ -865,3 +865,58 @@ fn memory_estimate_counts_tadds_snapshots() {
     let extra = Engine::memory_estimate(&tadd, 3, 2) - Engine::memory_estimate(&mst, 3, 2);
     assert_eq!(extra, 4 * CRITIC_PARAMS * (m - 2) * k);
 }
+
+/// Without the entropy term (`entropy` off), a tanh-Gaussian actor climbs `Q` alone:
+/// Eq. 5 with `alpha log pi` dropped, `mean(-Q_1)` (OPAC) or `mean(-min Q)` (SAC) at the
+/// re-parameterised sample, computed by hand; and a deterministic actor ignores standard
+/// normal draws handed to it (TD3's loss is the same with and without them).
+#[test]
+fn the_actor_loss_carries_alpha_log_pi_only_for_soft_gaussian_actors() {
+    use crate::agents::nets::policy::Frozen;
+    for algo in [Algo::Opac, Algo::Sac] {
+        let mut spec = Spec::preset(algo);
+        spec.hidden = vec![16, 16];
+        spec.entropy = false;
+        let e = Engine::new(spec, OBS_DIM, &LOW, &HIGH, 41).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let batch = random_replay(100, OBS_DIM, &LOW, &HIGH, &mut rng).sample(BATCH, &mut rng);
+        let kappa_v = randn(&mut rng, BATCH * ACT_DIM);
+        let kappa = mat(&e.dev, kappa_v.clone(), BATCH, ACT_DIM);
+        let critics: Vec<Net64> = e.critics.iter().map(Net64::of).collect();
+        let hand = hand_actor_loss(
+            &Actor64::of(&e.actor),
+            &critics,
+            0.0,
+            &to64(&batch.obs),
+            Some(&to64(&kappa_v)),
+            objective(algo),
+        );
+        let (value, log_pi) = e.actor_loss::<Frozen>(&batch.obs, BATCH, Some(&kappa));
+        let value = value.array() as f64;
+        assert!(
+            (value - hand).abs() <= LOSS_TOL * (1.0 + hand.abs()),
+            "{algo} without entropy: engine's actor loss {value}, -Q by hand {hand}"
+        );
+        assert!(
+            log_pi.is_none(),
+            "{algo} without entropy reports log-probabilities"
+        );
+    }
+    let (e, batch) = trained(Algo::Td3, 43);
+    let kappa = mat(
+        &e.dev,
+        randn(&mut ChaCha8Rng::seed_from_u64(44), BATCH * ACT_DIM),
+        BATCH,
+        ACT_DIM,
+    );
+    let with = e
+        .actor_loss::<Frozen>(&batch.obs, BATCH, Some(&kappa))
+        .0
+        .array();
+    let without = e.actor_loss::<Frozen>(&batch.obs, BATCH, None).0.array();
+    assert_eq!(
+        with.to_bits(),
+        without.to_bits(),
+        "TD3's loss {with} with draws, {without} without"
+    );
+}
