@@ -11,8 +11,9 @@
 //! larger magnitude, is the 1e-8: room for a numpy or BLAS build that rounds its
 //! last bits differently (e.g. without FMA), which velocities divided by `dt` magnify.
 
-use std::path::PathBuf;
+mod fixture_support;
 
+use fixture_support::{fixtures_dir, floats, read_json};
 use opac::envs::{make, PhysState};
 use serde_json::Value;
 
@@ -21,19 +22,7 @@ use serde_json::Value;
 const REL_TOL: f64 = 1e-8;
 
 fn fixture(task: &str) -> Value {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/parity")
-        .join(format!("{task}.json"));
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).expect("fixture is JSON")
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|x| x.as_f64().expect("number"))
-        .collect()
+    read_json(&fixtures_dir().join("parity").join(format!("{task}.json")))
 }
 
 /// The largest relative difference seen, for the report.

@@ -4,6 +4,7 @@
 //! clear message and nothing written or replaced.
 
 mod cli_support;
+mod fixture_support;
 mod skips;
 
 use std::path::{Path, PathBuf};

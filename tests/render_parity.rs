@@ -14,10 +14,12 @@
 //! to 41% of pixels off on the five bodies; InvertedPendulum's small cart on a plain
 //! background is the closest call, 0.27 to 0.50 levels and 0.58% to 1.5% of pixels off.
 
+mod fixture_support;
 mod skips;
 
 use std::path::PathBuf;
 
+use fixture_support::{fixtures_dir, floats, read_json};
 use opac::envs::mujoco::{MujocoEnv, Task};
 use opac::envs::{Env, PhysState};
 use opac::render::encode::read_png;
@@ -34,21 +36,11 @@ const LEVELS_OFF: u8 = 16;
 const MAX_SHARE_OFF: f64 = 0.001;
 
 fn fixture_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/render")
+    fixtures_dir().join("render")
 }
 
 fn fixture(task: Task) -> Value {
-    let path = fixture_dir().join(format!("{}.json", task.name()));
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&text).expect("fixture is JSON")
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|x| x.as_f64().expect("number"))
-        .collect()
+    read_json(&fixture_dir().join(format!("{}.json", task.name())))
 }
 
 /// Mean absolute difference (levels a channel) and the share of pixels off.
