@@ -10,6 +10,7 @@
 //!     them;
 //!   - [`tabular`]: finite MDPs with exact `Q*` and the tabular learners (Theorem 1);
 //!   - [`plot`]: the figures; [`alloc_count`]: a counting global allocator;
+//!     [`atomic_file`]: files written whole or not at all;
 //!     [`resources`]: memory estimates checked before allocating; [`progress`]: the
 //!     hook long loops report their progress through.
 //! - feature `deep` or `mujoco`: [`envs`], Gymnasium-shaped environments (the toy task;
@@ -34,6 +35,7 @@
 #[cfg(feature = "deep")]
 pub mod agents;
 pub mod alloc_count;
+pub mod atomic_file;
 #[cfg(feature = "cli")]
 pub mod cli;
 #[cfg(any(feature = "deep", feature = "mujoco"))]

@@ -86,42 +86,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RunFolderError> {
     write_atomic_with(path, |w| w.write_all(bytes))
 }
 
-/// Streams `write`'s output to `path` atomically: into `path` with the extension `tmp`,
-/// flushed and fsynced, renamed over `path`, and the folder fsynced, so that once this
-/// returns the new file survives a crash, and until then the old one is intact. On any
-/// failure (a full disk, say) the temporary file is removed and the error names `path`.
+/// Streams `write`'s output to `path` atomically ([`crate::atomic_file::write_atomic_with`]):
+/// until it returns the old file is intact, once it returns the new one survives a crash.
 pub fn write_atomic_with(
     path: &Path,
     write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
 ) -> Result<(), RunFolderError> {
-    let tmp = path.with_extension("tmp");
-    let written = (|| {
-        let file = std::fs::File::create(&tmp)?;
-        let mut w = std::io::BufWriter::with_capacity(1 << 16, file);
-        write(&mut w)?;
-        let file = w.into_inner().map_err(|e| e.into_error())?;
-        file.sync_all()
-    })();
-    if let Err(e) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(RunFolderError::io(path, e));
-    }
-    if let Err(e) = std::fs::rename(&tmp, path) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(RunFolderError::io(path, e));
-    }
-    sync_parent(path)
-}
-
-/// Fsyncs the folder holding `path`, so that a rename into it is durable.
-fn sync_parent(path: &Path) -> Result<(), RunFolderError> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    std::fs::File::open(dir)
-        .and_then(|d| d.sync_all())
-        .map_err(|e| RunFolderError::io(dir, e))
+    crate::atomic_file::write_atomic_with(path, write)
+        .map_err(|e| RunFolderError::io(&e.path, e.source))
 }
 
 /// `train.lock`: held by the one trainer writing a run folder.

@@ -9,6 +9,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use super::{FrameSize, RenderError};
+use crate::atomic_file::write_atomic_with;
 
 /// NeuQuant's sampling factor for a GIF's per-frame palette (1 best, 30 fastest); 10 is
 /// the gif crate's own suggestion.
@@ -98,29 +99,29 @@ impl Output {
         produce: impl FnOnce(&mut dyn FnMut(&[u8]) -> Result<(), RenderError>) -> Result<T, RenderError>,
     ) -> Result<(T, usize), RenderError> {
         self.check(replace)?;
-        let path = self.path();
-        let temporary = temporary_beside(path);
-        let result = match self {
-            Output::Gif(_) => write_gif(&temporary, size, fps, produce),
-            Output::Frames(_) => write_frames(&temporary, size, produce),
+        match self {
+            Output::Gif(path) => write_gif(path, size, fps, produce),
+            Output::Frames(path) => {
+                let temporary = temporary_beside(path);
+                let moved = write_frames(&temporary, size, produce)
+                    .and_then(|done| {
+                        move_into_place(&temporary, path, replace)?;
+                        Ok(done)
+                    })
+                    .map_err(|e| match e {
+                        // The temporary name means nothing to the user: name the output.
+                        RenderError::Io { source, .. } => RenderError::Io {
+                            path: format!("writing {}", path.display()),
+                            source,
+                        },
+                        other => other,
+                    });
+                if moved.is_err() {
+                    let _ = std::fs::remove_dir_all(&temporary);
+                }
+                moved
+            }
         }
-        .map_err(|e| match e {
-            // The temporary name means nothing to the user: name the output.
-            RenderError::Io { source, .. } => RenderError::Io {
-                path: format!("writing {}", path.display()),
-                source,
-            },
-            other => other,
-        });
-        let moved = result.and_then(|done| {
-            move_into_place(&temporary, path, replace)?;
-            Ok(done)
-        });
-        if moved.is_err() {
-            let _ = std::fs::remove_file(&temporary);
-            let _ = std::fs::remove_dir_all(&temporary);
-        }
-        moved
     }
 }
 
@@ -131,7 +132,8 @@ fn io_error(path: &Path) -> impl Fn(std::io::Error) -> RenderError + '_ {
     }
 }
 
-/// `DIR/.NAME.tmp-PID`: beside the output, so that the rename stays on one file system.
+/// `DIR/.NAME.tmp-PID`, the folder of frames before it is complete: beside the output, so
+/// that the rename stays on one file system.
 fn temporary_beside(path: &Path) -> PathBuf {
     let name = path
         .file_name()
@@ -153,46 +155,65 @@ fn move_into_place(temporary: &Path, path: &Path, replace: bool) -> Result<(), R
     std::fs::rename(temporary, path).map_err(io_error(path))
 }
 
+/// Streams the GIF through [`write_atomic_with`]. Every error raised inside is a
+/// [`RenderError`] carried through the writer's `io::Error` and taken out again; the
+/// others are the atomic write's own (creating, syncing, renaming the file).
 fn write_gif<T>(
-    temporary: &Path,
+    path: &Path,
     size: FrameSize,
     fps: f64,
     produce: impl FnOnce(&mut dyn FnMut(&[u8]) -> Result<(), RenderError>) -> Result<T, RenderError>,
 ) -> Result<(T, usize), RenderError> {
-    let file = File::create(temporary).map_err(io_error(temporary))?;
+    let io_failure = |source| RenderError::Io {
+        path: format!("writing {}", path.display()),
+        source,
+    };
     let gif_error = |e: gif::EncodingError| match e {
-        gif::EncodingError::Io(source) => RenderError::Io {
-            path: temporary.display().to_string(),
-            source,
-        },
+        gif::EncodingError::Io(source) => io_failure(source),
         other => RenderError::Draw(format!("encoding the GIF: {other}")),
     };
     let (w, h) = (size.width() as u16, size.height() as u16);
-    let mut encoder = gif::Encoder::new(BufWriter::new(file), w, h, &[]).map_err(gif_error)?;
-    encoder
-        .set_repeat(gif::Repeat::Infinite)
-        .map_err(gif_error)?;
     let (keep_every, delay) = gif_timing(fps);
-    let mut seen = 0usize;
-    let mut written = 0usize;
-    let done = produce(&mut |rgb: &[u8]| {
-        check_frame(size, rgb);
-        if seen.is_multiple_of(keep_every) {
-            let mut frame = gif::Frame::from_rgb_speed(w, h, rgb, GIF_QUANTISER_SPEED);
-            frame.delay = delay;
-            encoder.write_frame(&frame).map_err(gif_error)?;
-            written += 1;
-        }
-        seen += 1;
+    let mut outcome = None;
+    let written = write_atomic_with(path, |out| {
+        let carried = std::io::Error::other;
+        let mut encoder = gif::Encoder::new(out, w, h, &[]).map_err(|e| carried(gif_error(e)))?;
+        encoder
+            .set_repeat(gif::Repeat::Infinite)
+            .map_err(|e| carried(gif_error(e)))?;
+        let (mut seen, mut kept) = (0usize, 0usize);
+        let done = produce(&mut |rgb: &[u8]| {
+            check_frame(size, rgb);
+            if seen.is_multiple_of(keep_every) {
+                let mut frame = gif::Frame::from_rgb_speed(w, h, rgb, GIF_QUANTISER_SPEED);
+                frame.delay = delay;
+                encoder.write_frame(&frame).map_err(gif_error)?;
+                kept += 1;
+            }
+            seen += 1;
+            Ok(())
+        })
+        .map_err(carried)?;
+        // The trailer.
+        encoder.into_inner().map_err(|e| carried(io_failure(e)))?;
+        outcome = Some((done, kept));
         Ok(())
-    })?;
-    let file = encoder
-        .into_inner()
-        .map_err(io_error(temporary))?
-        .into_inner()
-        .map_err(|e| io_error(temporary)(e.into_error()))?;
-    file.sync_all().map_err(io_error(temporary))?;
-    Ok((done, written))
+    });
+    match written {
+        Ok(()) => Ok(outcome.expect("set when the write succeeds")),
+        Err(e)
+            if e.source
+                .get_ref()
+                .is_some_and(|inner| inner.is::<RenderError>()) =>
+        {
+            Err(*e
+                .source
+                .into_inner()
+                .and_then(|inner| inner.downcast::<RenderError>().ok())
+                .expect("checked by the guard"))
+        }
+        Err(e) => Err(io_failure(e.source)),
+    }
 }
 
 fn write_frames<T>(
@@ -289,6 +310,53 @@ mod tests {
         drop(file);
         let (read_size, read) = read_png(&path).unwrap();
         assert_eq!((read_size, read), (size, rgb));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A failure while drawing leaves the earlier output as it was and nothing beside it;
+    /// a success replaces it (with `replace`).
+    #[test]
+    fn a_failed_write_keeps_the_old_output_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("opac-encode-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let size = FrameSize::new(4, 2).unwrap();
+        let frame = vec![200u8; size.rgb_len()];
+        let listing = || {
+            let mut names: Vec<String> = std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            names.sort();
+            names
+        };
+        for output in [
+            Output::Gif(dir.join("a.gif")),
+            Output::Frames(dir.join("frames")),
+        ] {
+            let (_, n) = output
+                .write(size, 25.0, false, |sink| {
+                    sink(&frame)?;
+                    sink(&frame)
+                })
+                .unwrap();
+            assert_eq!(n, 2);
+            let before = listing();
+            let old = std::fs::read(output.path()).ok();
+            let failed = output.write(size, 25.0, true, |sink| {
+                sink(&frame)?;
+                Err::<(), _>(RenderError::Draw("the third frame".into()))
+            });
+            match failed {
+                Err(RenderError::Draw(why)) => assert_eq!(why, "the third frame"),
+                other => panic!("{output:?}: {other:?}"),
+            }
+            assert_eq!(listing(), before, "{output:?}");
+            assert_eq!(std::fs::read(output.path()).ok(), old);
+            let (_, n) = output.write(size, 25.0, true, |sink| sink(&frame)).unwrap();
+            assert_eq!(n, 1);
+            assert_eq!(listing(), before, "{output:?}");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
