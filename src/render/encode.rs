@@ -2,7 +2,7 @@
 //!
 //! Both are written beside their final name and renamed into place only when complete,
 //! so a failure or a kill leaves any earlier file as it was; an existing output is
-//! replaced only when asked ([`Output::replace`]).
+//! replaced only when asked ([`Output::check`]; the GIF through [`crate::atomic_file`]).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -23,7 +23,7 @@ const GIF_MIN_DELAY_CS: f64 = 2.0;
 pub const MAX_FPS: f64 = 1000.0;
 
 /// How frames at `fps` a second go into a GIF, whose delays are whole hundredths of a
-/// second of at least [`GIF_MIN_DELAY_CS`]: every `keep_every`-th frame is kept, shown
+/// second of at least 2 (`GIF_MIN_DELAY_CS`): every `keep_every`-th frame is kept, shown
 /// for `delay_cs` hundredths. The smallest `keep_every` whose delay is at least 2/100 s
 /// is taken, or a slightly larger one (up to 4 more) whose delay is exact, so that the
 /// animation runs at the rate asked for: Hopper-v5 at 125 a second keeps every 5th frame
