@@ -7,7 +7,7 @@ use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::trainer::{RunOptions, Trainer};
 use opac::agents::spec::{Algo, Spec};
 use opac::agents::tensor::{mat, Mat};
-use opac::agents::{Engine, EngineError};
+use opac::agents::{AlphaLoss, Engine, EngineError};
 use opac::run_folder::RunConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -138,12 +138,21 @@ fn alpha_rises_when_entropy_is_below_target_and_falls_when_above() {
 /// 1e-6 relative (f32 rounding of a few products; measured 3.2e-8); the step within
 /// 1e-3 lr (logs of f32 alphas near 0.5; measured 8.1e-5 lr). Doubling the gradient
 /// doubles `m`; Adam's step alone could not tell (it is invariant to the gradient's scale).
+///
+/// With `AlphaLoss::LogAlpha` (Stable-Baselines3's form) the gradient is
+/// `-(mean log pi + H_0)`, without the factor alpha: the moments show it (half of them
+/// at alpha = 0.5 would be the other form's).
 #[test]
 fn alphas_first_step_is_adams_on_the_gradient_of_j() {
     const ALPHA0: f64 = 0.5;
-    for (algo, d) in [(Algo::Sac, 1), (Algo::Opac, 2)] {
+    for (algo, d, loss) in [
+        (Algo::Sac, 1, AlphaLoss::Alpha),
+        (Algo::Opac, 2, AlphaLoss::Alpha),
+        (Algo::Sac, 1, AlphaLoss::LogAlpha),
+    ] {
         let mut spec = small(algo);
         spec.init_alpha = ALPHA0;
+        spec.alpha_loss = loss;
         let lr = spec.lr;
         let mut e = Engine::new(spec, 3, &[-1.0; 2], &[1.0; 2], 4).unwrap();
         // alpha = exp(log alpha) in f32: 0.5 to rounding.
@@ -179,7 +188,10 @@ fn alphas_first_step_is_adams_on_the_gradient_of_j() {
             (mean_log_pi + h0).abs() > 0.1,
             "{algo}: mean log pi {mean_log_pi}"
         );
-        let g = -(alpha0 as f64) * (mean_log_pi + h0);
+        let g = match loss {
+            AlphaLoss::Alpha => -(alpha0 as f64) * (mean_log_pi + h0),
+            AlphaLoss::LogAlpha => -(mean_log_pi + h0),
+        };
         let (t, m1, v1) = alpha_opt(&e);
         assert_eq!(t, 1, "{algo}: one step of alpha's Adam");
         assert!(

@@ -66,4 +66,4 @@ pub mod spec;
 pub mod tensor;
 
 pub use engine::{Engine, EngineError, Metrics};
-pub use spec::{Algo, CheckedSpec, Spec, SpecError};
+pub use spec::{Algo, AlphaLoss, CheckedSpec, LogStdBound, Spec, SpecError};

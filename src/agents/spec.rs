@@ -86,6 +86,32 @@ impl std::str::FromStr for ActorQ {
     }
 }
 
+/// How the Gaussian actor's raw log-std head is kept inside `[log_std_min, log_std_max]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogStdBound {
+    /// `log_std = min + (max - min) (tanh(raw) + 1) / 2`: smooth, with a gradient
+    /// everywhere (the presets).
+    #[default]
+    Squash,
+    /// `log_std = clamp(raw, min, max)`, no gradient outside (Stable-Baselines3's SAC,
+    /// with bounds [-20, 2]).
+    Clamp,
+}
+
+/// The variable the temperature's loss `J(alpha) = E[-alpha (log pi + H_0)]` (Sec. 5)
+/// is differentiated in; Adam steps `log alpha` either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AlphaLoss {
+    /// `J` as written: `dJ/d log alpha = -alpha (mean log pi + H_0)` (the presets).
+    #[default]
+    Alpha,
+    /// `J` with `log alpha` in place of `alpha`: the gradient `-(mean log pi + H_0)`
+    /// (Stable-Baselines3's and the SAC authors' code).
+    LogAlpha,
+}
+
 /// Why a spec was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SpecError {
@@ -250,6 +276,12 @@ pub struct Spec {
     pub log_std_min: f64,
     /// Upper clamp of the Gaussian actor's log-std.
     pub log_std_max: f64,
+    /// How the log-std is kept within its bounds.
+    #[serde(default)]
+    pub log_std_bound: LogStdBound,
+    /// The temperature loss's variable.
+    #[serde(default)]
+    pub alpha_loss: AlphaLoss,
     /// Rewards are multiplied by this before they enter the targets.
     pub reward_scale: f64,
 }
@@ -285,6 +317,8 @@ impl Spec {
             target_entropy: None,
             log_std_min: -5.0,
             log_std_max: 2.0,
+            log_std_bound: LogStdBound::Squash,
+            alpha_loss: AlphaLoss::Alpha,
             reward_scale: 1.0,
         };
         match algo {
@@ -525,6 +559,13 @@ mod tests {
         assert_eq!([o.init_alpha, s.init_alpha], [1.0, 1.0], "initial alpha");
         assert_eq!([o.target_entropy, s.target_entropy], [None, None]);
         assert_eq!(o.resolved_target_entropy(3), -3.0);
+        // The log-std squashed smoothly into [-5, 2] and J(alpha) differentiated in alpha
+        // (ours; Stable-Baselines3 clamps into [-20, 2] and differentiates in log alpha,
+        // which `log_std_bound` and `alpha_loss` select).
+        assert_eq!([o.log_std_min, o.log_std_max], [-5.0, 2.0]);
+        assert_eq!([s.log_std_min, s.log_std_max], [-5.0, 2.0]);
+        assert_eq!([o.log_std_bound, s.log_std_bound], [LogStdBound::Squash; 2]);
+        assert_eq!([o.alpha_loss, s.alpha_loss], [AlphaLoss::Alpha; 2]);
         // TADD's K (errata E17: not given; ours) and the rule width it gives.
         assert_eq!(d.tadd_k, 5);
         assert_eq!(d.rule_width(), 2 + d.tadd_k);

@@ -17,7 +17,7 @@ use crate::agents::nets::adam::Adam;
 use crate::agents::nets::policy::{Actor, Bounds, Frozen, Mode, Scalar, Train};
 use crate::agents::nets::{all_finite, copy_values, polyak, Mlp};
 use crate::agents::replay::Batch;
-use crate::agents::spec::{ActorQ, CheckedSpec, PolicyKind, Spec, SpecError};
+use crate::agents::spec::{ActorQ, AlphaLoss, CheckedSpec, PolicyKind, Spec, SpecError};
 use crate::agents::tensor::{mat, Mat};
 use crate::targets::TargetRule;
 use dfdx::prelude::*;
@@ -177,7 +177,11 @@ impl Engine {
             act_dim,
             &spec.hidden,
             gaussian,
-            (spec.log_std_min as f32, spec.log_std_max as f32),
+            (
+                spec.log_std_min as f32,
+                spec.log_std_max as f32,
+                spec.log_std_bound,
+            ),
             &mut init,
         );
         let actor_target = spec.target_actor.then(|| actor.fresh_copy());
@@ -637,8 +641,12 @@ impl Engine {
         let mean_lp = log_pi.iter().sum::<f32>() / log_pi.len() as f32;
         if self.spec.auto_alpha {
             // J(alpha) = E[-alpha (log pi + H_0)], optimised in log alpha:
-            // dJ/d log alpha = -alpha (mean log pi + H_0).
-            let g = -self.alpha() * (mean_lp + self.target_entropy);
+            // dJ/d log alpha = -alpha (mean log pi + H_0); with log alpha in place of
+            // alpha in J, -(mean log pi + H_0).
+            let g = match self.spec.alpha_loss {
+                AlphaLoss::Alpha => -self.alpha() * (mean_lp + self.target_entropy),
+                AlphaLoss::LogAlpha => -(mean_lp + self.target_entropy),
+            };
             let mut la = [self.log_alpha];
             self.alpha_opt.step_slices(&mut [&mut la], &[&[g]]);
             self.log_alpha = la[0];

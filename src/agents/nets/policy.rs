@@ -3,7 +3,8 @@
 //! Gaussian (Haarnoja et al. 2018, App. C; paper Sec. 5, Eq. 4): a trunk `h(s)` with two
 //! heads, the mean `mu(s)` and a raw log-std squashed smoothly into
 //! `[log_std_min, log_std_max]` by `log_std = min + (max - min) (tanh(raw) + 1) / 2`
-//! (a clamp that keeps its gradient). A sample is
+//! (a clamp that keeps its gradient), or, as Stable-Baselines3 does, clamped
+//! ([`LogStdBound`]). A sample is
 //!
 //! ```text
 //! u = mu + sigma * kappa,  kappa ~ N(0, I)      (re-parameterisation, Eq. 4)
@@ -16,6 +17,7 @@
 //! deterministic (evaluation) action is the same expression of its mean.
 
 use crate::agents::nets::Mlp;
+use crate::agents::spec::LogStdBound;
 use crate::agents::tensor::{mat, Mat};
 use dfdx::prelude::*;
 use rand_chacha::ChaCha8Rng;
@@ -156,6 +158,8 @@ pub struct Actor {
     pub log_std_min: f32,
     /// Upper clamp of the log-std.
     pub log_std_max: f32,
+    /// How the raw head is kept within the clamps.
+    pub log_std_bound: LogStdBound,
 }
 
 impl Actor {
@@ -167,7 +171,7 @@ impl Actor {
         act_dim: usize,
         hidden: &[usize],
         gaussian: bool,
-        log_std_bounds: (f32, f32),
+        log_std_bounds: (f32, f32, LogStdBound),
         rng: &mut ChaCha8Rng,
     ) -> Actor {
         let mut sizes = vec![obs_dim];
@@ -182,6 +186,7 @@ impl Actor {
             log_std,
             log_std_min: log_std_bounds.0,
             log_std_max: log_std_bounds.1,
+            log_std_bound: log_std_bounds.2,
         }
     }
 
@@ -193,6 +198,7 @@ impl Actor {
             log_std: self.log_std.as_ref().map(Mlp::fresh_copy),
             log_std_min: self.log_std_min,
             log_std_max: self.log_std_max,
+            log_std_bound: self.log_std_bound,
         }
     }
 
@@ -227,14 +233,19 @@ impl Actor {
         n
     }
 
-    /// `(mu, log_std)` of the Gaussian, log-std squashed into its bounds.
+    /// `(mu, log_std)` of the Gaussian, log-std squashed or clamped into its bounds.
     fn heads<M: Mode>(&self, obs: Mat) -> (Mat<M::T>, Mat<M::T>) {
         let head = self.log_std.as_ref().expect("a Gaussian actor");
         let h = M::run_leaf(&self.trunk, obs);
         let mu = M::run(&self.mean, h.retaped::<M::T>());
         let raw = M::run(head, h);
-        let half_range = 0.5 * (self.log_std_max - self.log_std_min);
-        let log_std = (raw.tanh() + 1.0f32) * half_range + self.log_std_min;
+        let log_std = match self.log_std_bound {
+            LogStdBound::Squash => {
+                let half_range = 0.5 * (self.log_std_max - self.log_std_min);
+                (raw.tanh() + 1.0f32) * half_range + self.log_std_min
+            }
+            LogStdBound::Clamp => raw.clamp(self.log_std_min, self.log_std_max),
+        };
         (mu, log_std)
     }
 
@@ -257,5 +268,51 @@ impl Actor {
         let h = M::run_leaf(&self.trunk, obs);
         let mu = M::run(&self.mean, h);
         mu.tanh() * Bounds::rows(&dev, &bounds.scale, n) + Bounds::rows(&dev, &bounds.bias, n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// With a zero mean head and `kappa = 0`, `u = 0` and
+    /// `log pi = -log_std - log(2 pi) / 2`: the log-std is read back from `log pi`. The
+    /// log-std head is set to weights 0 and bias `b`: clamped, `log_std = clamp(b, -20, 2)`;
+    /// squashed, `-20 + 11 (tanh(b) + 1)`.
+    #[test]
+    fn the_log_std_is_clamped_or_squashed_into_its_bounds() {
+        let dev = crate::agents::tensor::device();
+        let bounds = Bounds::new(&[-1.0], &[1.0]);
+        let half_log_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+        for (mode, b, want) in [
+            (LogStdBound::Clamp, 5.0f32, 2.0f32),
+            (LogStdBound::Clamp, -1.0, -1.0),
+            (LogStdBound::Clamp, -30.0, -20.0),
+            (LogStdBound::Squash, 0.0, -9.0),
+            (
+                LogStdBound::Squash,
+                1.0,
+                -20.0 + 11.0 * (1.0f32.tanh() + 1.0),
+            ),
+        ] {
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let mut actor = Actor::new(&dev, 2, 1, &[4], true, (-20.0, 2.0, mode), &mut rng);
+            let zero = |(w, b): &mut (Mat, Mat), bias: f32| {
+                let (i, o) = *w.shape();
+                *w = mat(&dev, vec![0.0; i * o], i, o);
+                *b = mat(&dev, vec![bias; o], 1, o);
+            };
+            zero(&mut actor.mean.layers[0], 0.0);
+            zero(&mut actor.log_std.as_mut().unwrap().layers[0], b);
+            let obs = mat(&dev, vec![0.3, -0.7], 1, 2);
+            let kappa = mat(&dev, vec![0.0], 1, 1);
+            let (_, log_pi) = actor.sample::<Frozen>(obs, &kappa, &bounds);
+            let log_std = -log_pi.as_vec()[0] - half_log_2pi;
+            assert!(
+                (log_std - want).abs() < 1e-5,
+                "{mode:?} b = {b}: log-std {log_std}, want {want}"
+            );
+        }
     }
 }
