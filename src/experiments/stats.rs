@@ -34,6 +34,9 @@ pub enum StatsError {
     /// A moving average over zero points.
     #[error("the moving-average window must be at least 1")]
     ZeroWindow,
+    /// A test that needs at least two values per sample got fewer.
+    #[error("a sample of {0} value(s); the test needs at least 2")]
+    TooFew(usize),
     /// A NaN or infinite value.
     #[error("value {0} is not finite")]
     NonFinite(f64),
@@ -61,6 +64,76 @@ pub fn mean(xs: &[f64]) -> Result<f64, StatsError> {
 pub fn std_dev(xs: &[f64]) -> Result<f64, StatsError> {
     let m = mean(xs)?;
     Ok((xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / xs.len() as f64).sqrt())
+}
+
+/// Welch's two-sample t-test of equal means without assuming equal variances.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WelchTest {
+    /// `t = (mean x - mean y) / sqrt(s_x^2 / n_x + s_y^2 / n_y)`, sample variances (n - 1).
+    pub t: f64,
+    /// The Welch-Satterthwaite degrees of freedom
+    /// `(s_x^2/n_x + s_y^2/n_y)^2 / ((s_x^2/n_x)^2/(n_x - 1) + (s_y^2/n_y)^2/(n_y - 1))`.
+    pub df: f64,
+    /// The two-sided p-value `2 P(T_df > |t|)`.
+    pub p: f64,
+}
+
+/// Welch's t-test (Welch 1947) of `x` against `y`, each of at least two values; `scipy.stats.
+/// ttest_ind(x, y, equal_var=False)` gives the same `t` and `p`. Two samples without any
+/// spread give `p = 1` when their means agree and `p = 0` when they differ.
+pub fn welch_t_test(x: &[f64], y: &[f64]) -> Result<WelchTest, StatsError> {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    check(x)?;
+    check(y)?;
+    if x.len() < 2 || y.len() < 2 {
+        return Err(StatsError::TooFew(x.len().min(y.len())));
+    }
+    let moments = |v: &[f64]| {
+        let n = v.len() as f64;
+        let m = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / (n - 1.0);
+        (n, m, var / n)
+    };
+    let ((nx, mx, vx), (ny, my, vy)) = (moments(x), moments(y));
+    let se2 = vx + vy;
+    if se2 == 0.0 {
+        let p = if mx == my { 1.0 } else { 0.0 };
+        return Ok(WelchTest {
+            t: if mx == my {
+                0.0
+            } else {
+                f64::INFINITY.copysign(mx - my)
+            },
+            df: nx + ny - 2.0,
+            p,
+        });
+    }
+    let t = (mx - my) / se2.sqrt();
+    let df = se2 * se2 / (vx * vx / (nx - 1.0) + vy * vy / (ny - 1.0));
+    let dist = StudentsT::new(0.0, 1.0, df).expect("df > 0");
+    Ok(WelchTest {
+        t,
+        df,
+        p: (2.0 * dist.sf(t.abs())).min(1.0),
+    })
+}
+
+/// Holm's (1979) step-down correction: which of the hypotheses with p-values `p` are
+/// rejected at family-wise level `level`. Sorted ascending, the k-th smallest (k from 0)
+/// is rejected while `p_(k) <= level / (m - k)`; the first that is not stops the
+/// rejections. Controls the family-wise error at `level` under any dependence.
+pub fn holm_rejections(p: &[f64], level: f64) -> Vec<bool> {
+    let m = p.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| p[a].total_cmp(&p[b]));
+    let mut rejected = vec![false; m];
+    for (k, &i) in order.iter().enumerate() {
+        if p[i] > level / (m - k) as f64 {
+            break;
+        }
+        rejected[i] = true;
+    }
+    rejected
 }
 
 /// The trailing simple moving average over `window` points: `y_i` is the mean of
@@ -300,6 +373,59 @@ fn check_strata(strata: &[Vec<f64>]) -> Result<(), StatsError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Against `scipy.stats.ttest_ind(x, y, equal_var=False)` (scipy 1.x), values printed
+    /// by it: a clear difference and a null one.
+    #[test]
+    fn welch_matches_scipy() {
+        let x = [1.2, 3.4, 2.2, 5.1, 0.7, 2.9];
+        let y = [4.1, 6.3, 5.5, 7.9, 5.0, 6.6, 4.4, 8.2];
+        let w = welch_t_test(&x, &y).unwrap();
+        assert!((w.t - -4.040522582867286).abs() < 1e-12, "{w:?}");
+        assert!((w.df - 10.646774661456988).abs() < 1e-10, "{w:?}");
+        assert!((w.p - 0.002078495467936313).abs() < 1e-9, "{w:?}");
+        let x = [10.0, 10.5, 9.8, 10.2];
+        let y = [10.1, 9.9, 10.4, 10.3, 10.0];
+        let w = welch_t_test(&x, &y).unwrap();
+        assert!((w.t - -0.08534352740117382).abs() < 1e-12, "{w:?}");
+        assert!((w.df - 5.182739525190679).abs() < 1e-10, "{w:?}");
+        assert!((w.p - 0.9351876142429527).abs() < 1e-9, "{w:?}");
+        // Swapping the samples flips t only.
+        let v = welch_t_test(&y, &x).unwrap();
+        assert_eq!((v.t, v.df, v.p), (-w.t, w.df, w.p));
+    }
+
+    #[test]
+    fn welch_refuses_what_it_cannot_test_and_handles_no_spread() {
+        assert_eq!(
+            welch_t_test(&[1.0], &[1.0, 2.0]),
+            Err(StatsError::TooFew(1))
+        );
+        assert_eq!(welch_t_test(&[], &[1.0, 2.0]), Err(StatsError::Empty));
+        assert!(matches!(
+            welch_t_test(&[1.0, f64::NAN], &[1.0, 2.0]),
+            Err(StatsError::NonFinite(_))
+        ));
+        assert_eq!(welch_t_test(&[2.0, 2.0], &[2.0, 2.0]).unwrap().p, 1.0);
+        assert_eq!(welch_t_test(&[2.0, 2.0], &[3.0, 3.0]).unwrap().p, 0.0);
+    }
+
+    /// Holm at 0.05 over four p-values: thresholds 0.0125, 0.0167, 0.025, 0.05 in sorted
+    /// order; the step-down stops at the first p above its threshold, even where a later
+    /// one would pass its own.
+    #[test]
+    fn holm_steps_down_and_stops() {
+        assert_eq!(
+            holm_rejections(&[0.04, 0.001, 0.016, 0.03], 0.05),
+            [false, true, true, false]
+        );
+        assert_eq!(
+            holm_rejections(&[0.012, 0.013, 0.02, 0.049], 0.05),
+            [true, true, true, true]
+        );
+        assert_eq!(holm_rejections(&[0.02, 0.001], 0.01), [false, true]);
+        assert_eq!(holm_rejections(&[], 0.01), Vec::<bool>::new());
+    }
     use approx::assert_abs_diff_eq;
     use rand_distr::{Distribution, Normal};
 
