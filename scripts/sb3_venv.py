@@ -1,0 +1,28 @@
+"""The throwaway virtual environment of the Stable-Baselines3 scripts (scripts/sb3_online.py,
+scripts/record_sb3_parity.py): pinned versions from the Python package index, under /tmp."""
+
+import os
+import subprocess
+import sys
+
+SB3 = "2.9.2"
+TORCH = "2.15.0"
+GYMNASIUM = "1.4.0"
+MUJOCO = "3.17.0"
+VENV = "/tmp/opac-sb3-venv"
+PINS = [f"stable-baselines3=={SB3}", f"torch=={TORCH}", f"gymnasium[mujoco]=={GYMNASIUM}", f"mujoco=={MUJOCO}"]
+
+
+def ensure_venv(script):
+    """Re-executes `script` inside the venv (creating it and installing the pins first),
+    from the venv's folder (MuJoCo writes MUJOCO_LOG.TXT in the working directory);
+    returns at once when already inside. Path arguments stay valid: they are made absolute."""
+    if os.environ.get("OPAC_SB3_INSIDE") == "1":
+        return
+    python = os.path.join(VENV, "bin", "python")
+    if not os.path.exists(python):
+        subprocess.check_call([sys.executable, "-m", "venv", VENV])
+    subprocess.check_call([python, "-m", "pip", "install", "-q"] + PINS)
+    env = dict(os.environ, OPAC_SB3_INSIDE="1")
+    args = [os.path.abspath(a) if os.path.exists(a) or os.sep in a else a for a in sys.argv[1:]]
+    sys.exit(subprocess.call([python, os.path.abspath(script)] + args, env=env, cwd=VENV))
