@@ -104,6 +104,49 @@ fn bad_hyper_parameters_are_refused_before_anything_is_written() {
         &["--policy-noise=-0.1"],
         "--policy-noise must be >= 0 and finite, got -0.1",
     );
+    refused(
+        "log-std-bound",
+        &["--log-std-bound=tanh"],
+        "unknown log-std bound 'tanh'; known: squash, clamp",
+    );
+    refused(
+        "alpha-loss",
+        &["--alpha-loss=ln-alpha"],
+        "unknown alpha loss 'ln-alpha'; known: alpha, log-alpha",
+    );
+    refused(
+        "log-std-order",
+        &["--log-std-min=3"],
+        "log-std bounds must be finite with min < max, got [3, 2]",
+    );
+}
+
+/// Stable-Baselines3's SAC settings through the flags land in `config.json` (and the run
+/// trains with them).
+#[test]
+fn the_log_std_and_alpha_loss_flags_reach_the_spec() {
+    let out = tmp("sb3-flags");
+    let mut args = toy(&out, "300");
+    let algo = args.iter().position(|a| a == "--algo").unwrap();
+    args[algo + 1] = "sac".into();
+    for flag in [
+        "--log-std-min",
+        "-20",
+        "--log-std-max=2",
+        "--log-std-bound=clamp",
+        "--alpha-loss=log-alpha",
+    ] {
+        args.push(flag.into());
+    }
+    run_ok(&args);
+    let config = opac::run_folder::RunConfig::read(&out).unwrap();
+    assert_eq!(
+        (config.spec.log_std_min, config.spec.log_std_max),
+        (-20.0, 2.0)
+    );
+    assert_eq!(config.spec.log_std_bound, opac::agents::LogStdBound::Clamp);
+    assert_eq!(config.spec.alpha_loss, opac::agents::AlphaLoss::LogAlpha);
+    std::fs::remove_dir_all(&out).unwrap();
 }
 
 #[test]

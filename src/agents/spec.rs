@@ -112,6 +112,28 @@ pub enum AlphaLoss {
     LogAlpha,
 }
 
+impl std::str::FromStr for LogStdBound {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "squash" => Ok(LogStdBound::Squash),
+            "clamp" => Ok(LogStdBound::Clamp),
+            other => Err(SpecError::UnknownLogStdBound(other.to_string())),
+        }
+    }
+}
+
+impl std::str::FromStr for AlphaLoss {
+    type Err = SpecError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "alpha" => Ok(AlphaLoss::Alpha),
+            "log-alpha" => Ok(AlphaLoss::LogAlpha),
+            other => Err(SpecError::UnknownAlphaLoss(other.to_string())),
+        }
+    }
+}
+
 /// Why a spec was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SpecError {
@@ -121,6 +143,12 @@ pub enum SpecError {
     #[error("unknown actor critic choice '{0}'; known: first, min")]
     /// An actor-critic choice that is neither `first` nor `min`.
     UnknownActorQ(String),
+    #[error("unknown log-std bound '{0}'; known: squash, clamp")]
+    /// A log-std bound that is neither `squash` nor `clamp`.
+    UnknownLogStdBound(String),
+    #[error("unknown alpha loss '{0}'; known: alpha, log-alpha")]
+    /// An alpha loss that is neither `alpha` nor `log-alpha`.
+    UnknownAlphaLoss(String),
     #[error("critics must lie in 1..=10, got {0}")]
     /// The ensemble size is outside 1..=10.
     Critics(usize),

@@ -1,7 +1,7 @@
 //! `opac train` and `opac eval`.
 
 use crate::agents::run::trainer::{check_config, evaluate_run, RunOptions, TrainError, Trainer};
-use crate::agents::spec::{ActorQ, Algo, Spec};
+use crate::agents::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec};
 use crate::cli::flags::with_flag;
 use crate::run_folder::{BiasConfig, RunConfig};
 use crate::targets::RuleKind;
@@ -111,6 +111,20 @@ pub struct TrainArgs {
     /// Which critic the actor ascends: first | min.
     #[arg(long)]
     pub actor_q: Option<String>,
+    /// Lower bound of the Gaussian actor's log-std [preset: -5].
+    #[arg(long, allow_hyphen_values = true)]
+    pub log_std_min: Option<f64>,
+    /// Upper bound of the Gaussian actor's log-std [preset: 2].
+    #[arg(long, allow_hyphen_values = true)]
+    pub log_std_max: Option<f64>,
+    /// How the log-std is kept within its bounds: squash (smooth, the presets) | clamp
+    /// (Stable-Baselines3's, with bounds -20 and 2).
+    #[arg(long)]
+    pub log_std_bound: Option<String>,
+    /// The variable J(alpha) is differentiated in: alpha (the presets) | log-alpha
+    /// (Stable-Baselines3's).
+    #[arg(long)]
+    pub alpha_loss: Option<String>,
     /// Factor on the rewards before they enter the targets [preset: 1].
     #[arg(long)]
     pub reward_scale: Option<f64>,
@@ -201,7 +215,9 @@ impl TrainArgs {
             exploration_noise,
             tadd_beta,
             tadd_k,
-            reward_scale
+            reward_scale,
+            log_std_min,
+            log_std_max
         );
         if let Some(r) = &self.target_rule {
             spec.target_rule = r.parse::<RuleKind>()?;
@@ -217,6 +233,12 @@ impl TrainArgs {
         }
         if let Some(q) = &self.actor_q {
             spec.actor_q = q.parse::<ActorQ>()?;
+        }
+        if let Some(b) = &self.log_std_bound {
+            spec.log_std_bound = b.parse::<LogStdBound>()?;
+        }
+        if let Some(l) = &self.alpha_loss {
+            spec.alpha_loss = l.parse::<AlphaLoss>()?;
         }
         let Some(steps) = self.steps else {
             bail!("--steps is required");
