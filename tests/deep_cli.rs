@@ -122,7 +122,7 @@ fn bad_hyper_parameters_are_refused_before_anything_is_written() {
 }
 
 /// Stable-Baselines3's SAC settings through the flags land in `config.json` (and the run
-/// trains with them).
+/// trains with them); negative values are taken after a space too.
 #[test]
 fn the_log_std_and_alpha_loss_flags_reach_the_spec() {
     let out = tmp("sb3-flags");
@@ -135,6 +135,8 @@ fn the_log_std_and_alpha_loss_flags_reach_the_spec() {
         "--log-std-max=2",
         "--log-std-bound=clamp",
         "--alpha-loss=log-alpha",
+        "--target-entropy",
+        "-1.5",
     ] {
         args.push(flag.into());
     }
@@ -146,6 +148,7 @@ fn the_log_std_and_alpha_loss_flags_reach_the_spec() {
     );
     assert_eq!(config.spec.log_std_bound, opac::agents::LogStdBound::Clamp);
     assert_eq!(config.spec.alpha_loss, opac::agents::AlphaLoss::LogAlpha);
+    assert_eq!(config.spec.target_entropy, Some(-1.5));
     std::fs::remove_dir_all(&out).unwrap();
 }
 

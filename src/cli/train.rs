@@ -106,7 +106,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub fixed_alpha: bool,
     /// H_0 of the alpha update [default: -|A|].
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub target_entropy: Option<f64>,
     /// Which critic the actor ascends: first | min.
     #[arg(long)]
