@@ -295,8 +295,8 @@ fn run_ours(
     }
     match change {
         Change::NoiseInEnvUnits => {
-            // The task's half-range in the engine's units is 1 / to_env ... and the noise
-            // in env units is the fraction over the task's half-range.
+            // 0.2 and 0.5 in env units are these fractions of the task's half-range
+            // (in env units, whichever units the engine sees).
             let half_range = data.high[0] * data.to_env;
             spec.policy_noise /= half_range;
             spec.noise_clip /= half_range;
