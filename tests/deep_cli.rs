@@ -247,6 +247,16 @@ fn resume_takes_no_run_flags_and_eval_needs_episodes() {
         &[],
     );
     assert_refused(&o, "drop --lr");
+    // Each spec flag counts, the ones added for Stable-Baselines3's SAC too.
+    for flag in [
+        "--log-std-bound=clamp",
+        "--alpha-loss=log-alpha",
+        "--log-std-min=-20",
+    ] {
+        let o = opac(&["train", "--resume", out.to_str().unwrap(), flag], &[]);
+        let name = flag.split('=').next().unwrap();
+        assert_refused(&o, &format!("drop {name}"));
+    }
     let o = opac(
         &["eval", "--run", out.to_str().unwrap(), "--episodes", "0"],
         &[],

@@ -171,6 +171,8 @@ impl TrainArgs {
             noise_clip => "--noise-clip", exploration_noise => "--exploration-noise",
             tadd_beta => "--tadd-beta", tadd_k => "--tadd-k", alpha => "--alpha",
             target_entropy => "--target-entropy", actor_q => "--actor-q",
+            log_std_min => "--log-std-min", log_std_max => "--log-std-max",
+            log_std_bound => "--log-std-bound", alpha_loss => "--alpha-loss",
             reward_scale => "--reward-scale", bias_every => "--bias-every",
             bias_states => "--bias-states", bias_episodes => "--bias-episodes",
             bias_horizon => "--bias-horizon");
