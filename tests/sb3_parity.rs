@@ -432,6 +432,14 @@ struct Row {
     p: f64,
 }
 
+impl Row {
+    /// The row of `what`, with Welch's p-value of `ours` against `sb3`.
+    fn new(what: String, ours: Vec<f64>, sb3: Vec<f64>) -> Row {
+        let p = welch_t_test(&ours, &sb3).unwrap().p;
+        Row { what, ours, sb3, p }
+    }
+}
+
 /// Our `K` runs of `algo` on `data` with `change`, against SB3's, statistic by statistic.
 fn compare(stats: &Value, algo: Algo, data: &Dataset, change: Change) -> Vec<Row> {
     let ours: Vec<Stats> = (0..K)
@@ -443,13 +451,8 @@ fn compare(stats: &Value, algo: Algo, data: &Dataset, change: Change) -> Vec<Row
         .map(|&name| {
             let o: Vec<f64> = ours.iter().map(|s| s[name]).collect();
             let r: Vec<f64> = sb3.iter().map(|s| s[name]).collect();
-            let p = welch_t_test(&o, &r).unwrap().p;
-            Row {
-                what: format!("{} {} {:?} {name}", algo.name(), data.task, data.units),
-                ours: o,
-                sb3: r,
-                p,
-            }
+            let what = format!("{} {} {:?} {name}", algo.name(), data.task, data.units);
+            Row::new(what, o, r)
         })
         .collect()
 }
@@ -590,12 +593,11 @@ fn sac_overestimates_like_sb3_over_10000_updates() {
         .map(|i| {
             let o: Vec<f64> = ours.iter().map(|c| c[i]).collect();
             let r: Vec<f64> = sb3.iter().map(|c| c[i]).collect();
-            Row {
-                what: format!("sac Hopper-v5 mean Q1 at {}", (i + 1) * every),
-                p: welch_t_test(&o, &r).unwrap().p,
-                ours: o,
-                sb3: r,
-            }
+            Row::new(
+                format!("sac Hopper-v5 mean Q1 at {}", (i + 1) * every),
+                o,
+                r,
+            )
         })
         .collect();
     let rejected = report("SAC's mean Q1 on the probes, 10,000 updates", &rows);
