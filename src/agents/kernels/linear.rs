@@ -17,14 +17,14 @@
 //! the input needs none (a network's own input). dfdx 0.13 lends no slice of a tensor's
 //! data, so `X` and `W` are copied out once per op into pooled buffers, which the
 //! backward pass keeps where it needs them; the element-wise passes (bias and ReLU, the
-//! mask, the bias gradient) run at AVX-512's width where the CPU has it.
+//! mask, the bias gradient) run at the widest vector width the CPU has.
 //!
 //! [`with_kernels`] selects what computes the products on this thread: [`Kernels::Fast`]
 //! (the default), [`Kernels::Gemm015`] (the fused op on dfdx's own `gemm` with dfdx's
 //! order of every sum, so bit-identical to dfdx; its tests rest on that) or
 //! [`Kernels::Dfdx`] (dfdx's four ops themselves: the reference step).
 
-use crate::agents::kernels::simd::elementwise_avx512;
+use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
 use std::cell::{Cell, RefCell};
@@ -213,13 +213,16 @@ impl Drop for Copied {
     }
 }
 
-elementwise_avx512! {
+elementwise_simd! {
     // `g = 0 + dy` where the ReLU was open (all of it without a ReLU), else `0`.
     fn mask_grad(g: &mut [f32], dy: &[f32], open: Option<&[bool]>) {
         match open {
             Some(open) => {
+                // Branch-free, so that it vectorises: the bits of `0 + d` under an
+                // all-ones mask where open, under zero (+0) where shut.
                 for ((g, d), o) in g.iter_mut().zip(dy).zip(open) {
-                    *g = if *o { 0.0 + d } else { 0.0 };
+                    let keep = (-(*o as i32)) as u32;
+                    *g = f32::from_bits((0.0 + d).to_bits() & keep);
                 }
             }
             None => {
@@ -231,7 +234,7 @@ elementwise_avx512! {
     }
 }
 
-elementwise_avx512! {
+elementwise_simd! {
     // `db[j] += g[i, j]` for each row `i` in order.
     fn add_row_sums(db: &mut [f32], g: &[f32]) {
         for row in g.chunks_exact(db.len()) {
@@ -242,7 +245,7 @@ elementwise_avx512! {
     }
 }
 
-elementwise_avx512! {
+elementwise_simd! {
     // `y[i, j] = act(y[i, j] + b[j])` over the rows of `y`, the sum and `max(., 0)` in
     // dfdx's order.
     fn add_bias_act(y: &mut [f32], bias: &[f32], relu: bool) {

@@ -1,5 +1,6 @@
 //! Compute kernels under the networks: the fused dense layer as one dfdx tape op
-//! ([`linear`]) and the AVX-512 element-wise passes it and Adam share (`simd`).
+//! ([`linear`]), the critic ensemble's layers as one op each ([`ensemble`]), and the
+//! element-wise passes they and Adam share at the CPU's vector width (`simd`).
 
 pub mod linear;
 pub(crate) mod simd;

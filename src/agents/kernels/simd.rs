@@ -1,10 +1,11 @@
-//! Element-wise loops at AVX-512's width where the CPU has it.
+//! Element-wise loops at the widest vector width the CPU has (AVX-512, else AVX2).
 
 /// Defines `fn name(args) body` that runs `body` compiled for AVX-512 when the CPU has
-/// it (detected at run time) and for the build's baseline otherwise. Meant for
-/// element-wise loops: each element's arithmetic is the same at either width (no sum is
-/// reordered), so both give the same bits.
-macro_rules! elementwise_avx512 {
+/// it, else for AVX2 when it has that (both detected at run time), else for the build's
+/// baseline. Meant for element-wise loops: each element's arithmetic is the same at any
+/// width (no sum is reordered, and no multiply and add are fused, since Rust never
+/// contracts them on its own), so every tier gives the same bits.
+macro_rules! elementwise_simd {
     (fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
         fn $name($($arg: $ty),*) {
             #[inline(always)]
@@ -16,15 +17,29 @@ macro_rules! elementwise_avx512 {
             unsafe fn avx512($($arg: $ty),*) {
                 plain($($arg),*)
             }
+            /// # Safety
+            /// The CPU must support AVX2.
             #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                unsafe { avx512($($arg),*) };
-                return;
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2($($arg: $ty),*) {
+                plain($($arg),*)
+            }
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F, checked just above.
+                    unsafe { avx512($($arg),*) };
+                    return;
+                }
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2, checked just above.
+                    unsafe { avx2($($arg),*) };
+                    return;
+                }
             }
             plain($($arg),*)
         }
     };
 }
 
-pub(crate) use elementwise_avx512;
+pub(crate) use elementwise_simd;

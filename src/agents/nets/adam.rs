@@ -8,7 +8,7 @@
 //!
 //! Its state is plain `Vec<f32>`s so that checkpoints can store it exactly.
 
-use crate::agents::kernels::simd::elementwise_avx512;
+use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::shapes::HasShape;
 use serde::{Deserialize, Serialize};
@@ -71,7 +71,7 @@ impl Adam {
         let (m, v) = (&mut self.m[j], &mut self.v[j]);
         assert!(p.len() == g.len() && m.len() == g.len() && v.len() == g.len());
         let hyper = (self.beta1, self.beta2, self.lr, self.eps);
-        // At AVX-512's width where the CPU has it, with the same bits.
+        // At the widest vector width the CPU has, with the same bits.
         adam_elementwise(hyper, bc, p, g, m, v);
     }
 
@@ -108,7 +108,7 @@ impl Adam {
     }
 }
 
-elementwise_avx512! {
+elementwise_simd! {
     // Adam's element-wise update, zipped so that the compiler can vectorise it.
     fn adam_elementwise(
         hyper: (f32, f32, f32, f32),
