@@ -714,7 +714,11 @@ impl Engine {
         if let Some(t) = &mut self.actor_target {
             polyak(&mut t.params_mut(), &self.actor.params(), tau);
         }
-        for (hist, t) in self.history.iter_mut().zip(&self.critic_targets[2..]) {
+        for (hist, t) in self
+            .history
+            .iter_mut()
+            .zip(self.critic_targets.iter().skip(2))
+        {
             // The oldest snapshot's tensors take the newest values (same values as a
             // fresh copy, without allocating).
             let mut oldest = hist.pop_front().expect("K >= 1 snapshots");

@@ -249,7 +249,11 @@ impl Engine {
         if let Some(t) = &mut self.actor_target {
             polyak_reference(&mut t.params_mut(), &self.actor.params(), tau);
         }
-        for (hist, t) in self.history.iter_mut().zip(&self.critic_targets[2..]) {
+        for (hist, t) in self
+            .history
+            .iter_mut()
+            .zip(self.critic_targets.iter().skip(2))
+        {
             hist.pop_front();
             hist.push_back(t.fresh_copy());
         }
