@@ -15,7 +15,9 @@
 
 use crate::agents::nets::adam::Adam;
 use crate::agents::nets::policy::{Actor, Bounds, Frozen, Mode, Scalar, Train};
-use crate::agents::nets::{all_finite, copy_values, polyak, Mlp};
+use crate::agents::nets::{
+    all_finite, copy_values, ensemble_forward, ensemble_forward_traced, polyak, Mlp,
+};
 use crate::agents::replay::Batch;
 use crate::agents::spec::{ActorQ, AlphaLoss, CheckedSpec, PolicyKind, Spec, SpecError};
 use crate::agents::tensor::{mat, Mat};
@@ -408,32 +410,28 @@ impl Engine {
         (a, if self.soft() { log_pi } else { None })
     }
 
-    /// The `[n, rule width]` row-major target values at `(s', a')`.
-    pub(crate) fn target_values(&self, sa_next: &Mat, n: usize) -> Vec<f32> {
-        let width = self.rule.n_values();
-        let mut columns: Vec<Vec<f32>> = Vec::with_capacity(width);
+    /// The target networks the rule reads, in its column order: every target critic,
+    /// or under TADD the first two and then each later critic's history, oldest first.
+    pub(crate) fn target_networks(&self) -> Vec<&Mlp> {
         if self.history.is_empty() {
-            for t in &self.critic_targets {
-                columns.push(t.forward(sa_next.clone()).as_vec());
-            }
+            self.critic_targets.iter().collect()
         } else {
-            for t in &self.critic_targets[..2] {
-                columns.push(t.forward(sa_next.clone()).as_vec());
-            }
-            for hist in &self.history {
-                for t in hist {
-                    columns.push(t.forward(sa_next.clone()).as_vec());
-                }
-            }
+            self.critic_targets[..2]
+                .iter()
+                .chain(self.history.iter().flatten())
+                .collect()
         }
-        debug_assert_eq!(columns.len(), width);
-        let mut rows = vec![0.0; n * width];
-        for (j, col) in columns.iter().enumerate() {
-            for (i, v) in col.iter().enumerate() {
-                rows[i * width + j] = *v;
-            }
-        }
-        rows
+    }
+
+    /// The `[n, rule width]` row-major target values at `(s', a')`: the target networks
+    /// as one ensemble, whose outputs lie side by side, so row `i` is
+    /// `Q'_1..Q'_W(s'_i, a'_i)`.
+    pub(crate) fn target_values(&self, sa_next: &Mat, n: usize) -> Vec<f32> {
+        let nets = self.target_networks();
+        debug_assert_eq!(nets.len(), self.rule.n_values());
+        let q = ensemble_forward(&nets, sa_next.clone()).as_vec();
+        debug_assert_eq!(q.len(), n * nets.len());
+        q
     }
 
     /// One iteration of Algorithm 1's inner loop on `batch` (steps 7-13): the soft TD
@@ -585,24 +583,39 @@ impl Engine {
             od + ad,
         );
         let y_t = mat(&self.dev, y, n, 1);
+        // Q_1..Q_M(s, a) side by side (n x M), the critics as one ensemble.
+        let nets: Vec<&Mlp> = self.critics.iter().collect();
+        let q = ensemble_forward_traced(&nets, sa.retaped());
+        let m = self.critics.len();
+        let q_1: Vec<f32> = q.as_vec().iter().step_by(m).copied().collect();
+        let mean_q = q_1.iter().sum::<f32>() / n as f32;
+        // One loss per critic, mean (Q_i(s, a) - y)^2, and one backward through their
+        // sum: critic i's parameters get the gradient of its own loss alone.
         let mut critic_loss = 0.0;
-        let mut mean_q = 0.0;
-        for i in 0..self.critics.len() {
-            let q = self.critics[i].forward_traced_leaf(sa.retaped());
-            if i == 0 {
-                let qv = q.as_vec();
-                mean_q = qv.iter().sum::<f32>() / n as f32;
+        let mut total: Option<Scalar<OwnedTape<f32, Cpu>>> = None;
+        let mut q = Some(q);
+        for i in 0..m {
+            // The last column takes q itself, whose tape holds the ensemble's graph.
+            let q_i = match i + 1 < m {
+                true => q.as_ref().expect("taken last").retaped(),
+                false => q.take().expect("taken last"),
             }
-            let loss = (q - y_t.clone()).square().mean();
+            .slice((.., i..i + 1));
+            let loss = (q_i - y_t.clone()).square().mean();
             let lv: f32 = loss.array();
             if !lv.is_finite() {
                 return Err(self.diverged("critic loss"));
             }
-            critic_loss += lv / self.critics.len() as f32;
-            let mut grads = loss.backward();
-            let opt = &mut self.critic_opts[i];
+            critic_loss += lv / m as f32;
+            total = Some(match total {
+                None => loss,
+                Some(t) => t + loss,
+            });
+        }
+        let mut grads = total.expect("at least one critic").backward();
+        for (critic, opt) in self.critics.iter_mut().zip(&mut self.critic_opts) {
             let bc = opt.begin_step();
-            for (j, p) in self.critics[i].params_mut().into_iter().enumerate() {
+            for (j, p) in critic.params_mut().into_iter().enumerate() {
                 let g = grads.get_or_alloc_mut(&*p).expect("CPU allocation");
                 opt.step_param(j, bc, p, g);
             }

@@ -11,9 +11,10 @@
 //! fresh TADD snapshots.
 //!
 //! What it shares with the engine, by calling the engine's own functions: the target
-//! actions with their smoothing noise (`Engine::next_actions`), the target critics'
-//! values (`Engine::target_values`), the target rule ([`crate::targets`]) and the soft
-//! TD target ([`super::soft_td_targets`]). Those have tests of their own; here they are
+//! actions with their smoothing noise (`Engine::next_actions`), which target networks
+//! the rule reads and in which order (`Engine::target_networks`; their values it
+//! computes network by network, not as the engine's ensemble), the target rule
+//! ([`crate::targets`]) and the soft TD target ([`super::soft_td_targets`]). Those have tests of their own; here they are
 //! not checked a second time.
 
 use super::*;
@@ -69,6 +70,20 @@ fn polyak_reference(target: &mut [&mut Mat], online: &[&Mat], tau: f32) {
 }
 
 impl Engine {
+    /// [`Engine::target_values`] as first written: each target network's own forward
+    /// pass, the columns interleaved into rows.
+    fn target_values_reference(&self, sa_next: &Mat, n: usize) -> Vec<f32> {
+        let nets = self.target_networks();
+        let width = nets.len();
+        let mut rows = vec![0.0; n * width];
+        for (j, net) in nets.iter().enumerate() {
+            for (i, v) in net.forward(sa_next.clone()).as_vec().iter().enumerate() {
+                rows[i * width + j] = *v;
+            }
+        }
+        rows
+    }
+
     /// The reference of [`Engine::update`] (the same iteration of Algorithm 1's inner
     /// loop).
     pub fn update_reference(&mut self, batch: &Batch) -> Result<Metrics, EngineError> {
@@ -102,7 +117,7 @@ impl Engine {
             n,
             od + ad,
         );
-        let q_next = self.target_values(&sa_next, n);
+        let q_next = self.target_values_reference(&sa_next, n);
         let reward: Vec<f32> = batch
             .reward
             .iter()
@@ -323,33 +338,80 @@ mod tests {
         (rng, replay)
     }
 
-    /// The same small engine twice: one to run optimised, one for the reference.
-    fn engines(algo: Algo) -> (Engine, Engine) {
-        let mut spec = Spec::preset(algo);
-        spec.hidden = vec![64, 48];
-        spec.batch_size = 32;
+    /// The same engine twice: one to run optimised, one for the reference.
+    fn engines(spec: &Spec) -> (Engine, Engine) {
         let fast = Engine::new(spec.clone(), 11, &LOW, &HIGH, SEED).unwrap();
-        let plain = Engine::new(spec, 11, &LOW, &HIGH, SEED).unwrap();
+        let plain = Engine::new(spec.clone(), 11, &LOW, &HIGH, SEED).unwrap();
         (fast, plain)
     }
 
-    /// Tolerance: none. On dfdx's own `gemm` 0.15 the optimised step reorders no
-    /// floating-point operation, so parameters, moments, temperature, generator state
-    /// and metrics must be bit-identical to the reference's.
-    #[test]
-    fn optimised_update_on_gemm_0_15_is_bit_identical_to_the_reference() {
-        let (mut rng, replay) = replay();
+    /// Every preset, small: 64 x 48 units, batches of 32.
+    fn presets() -> Vec<(String, Spec, usize)> {
+        Algo::ALL
+            .into_iter()
+            .map(|algo| {
+                let mut spec = Spec::preset(algo);
+                spec.hidden = vec![64, 48];
+                spec.batch_size = 32;
+                (algo.to_string(), spec, UPDATES)
+            })
+            .collect()
+    }
+
+    /// Updates compared per ablation: two actor steps (D = 2) and, under TADD, the
+    /// snapshot rotation.
+    const ABLATION_UPDATES: usize = 4;
+
+    /// The ablations: every preset's actor, temperature and delay with every target
+    /// rule on every ensemble size the rule allows up to the most a spec takes (10
+    /// critics), on 16 x 12 units and batches of 8, so that the 148 engines stay cheap.
+    fn ablations() -> Vec<(String, Spec, usize)> {
+        let mut out = Vec::new();
         for algo in Algo::ALL {
-            let (mut fast, mut plain) = engines(algo);
-            assert_same_state(&fast, &plain, "at start");
-            for k in 0..UPDATES {
-                let batch = replay.sample(32, &mut rng);
-                let mf = with_kernels(Kernels::Gemm015, || fast.update(&batch)).unwrap();
-                let mp = plain.update_reference(&batch).unwrap();
-                assert_eq!(metric_bits(&mf), metric_bits(&mp), "{algo} update {k}");
-                assert_same_state(&fast, &plain, &format!("{algo} update {k}"));
+            for rule in crate::targets::RuleKind::ALL {
+                for critics in rule.min_values()..=10 {
+                    let mut spec = Spec::preset(algo);
+                    spec.target_rule = rule;
+                    spec.critics = critics;
+                    spec.hidden = vec![16, 12];
+                    spec.batch_size = 8;
+                    let name = format!("{algo} with {critics} critics under {}", rule.name());
+                    out.push((name, spec, ABLATION_UPDATES));
+                }
             }
         }
+        out
+    }
+
+    /// Tolerance: none. On dfdx's own `gemm` 0.15 the optimised step reorders no
+    /// floating-point operation (the ensemble's products sum each critic's columns as
+    /// its own layer does), so parameters, moments, temperature, generator state and
+    /// metrics must be bit-identical to the reference's.
+    fn bit_identical_on_gemm_0_15(cases: Vec<(String, Spec, usize)>) {
+        let (mut rng, replay) = replay();
+        for (name, spec, updates) in cases {
+            let (mut fast, mut plain) = engines(&spec);
+            assert_same_state(&fast, &plain, "at start");
+            for k in 0..updates {
+                let batch = replay.sample(spec.batch_size, &mut rng);
+                let mf = with_kernels(Kernels::Gemm015, || fast.update(&batch)).unwrap();
+                let mp = plain.update_reference(&batch).unwrap();
+                assert_eq!(metric_bits(&mf), metric_bits(&mp), "{name} update {k}");
+                assert_same_state(&fast, &plain, &format!("{name} update {k}"));
+            }
+        }
+    }
+
+    #[test]
+    fn optimised_update_on_gemm_0_15_is_bit_identical_to_the_reference() {
+        bit_identical_on_gemm_0_15(presets());
+    }
+
+    #[test]
+    fn every_ablation_on_gemm_0_15_is_bit_identical_to_the_reference() {
+        let cases = ablations();
+        assert_eq!(cases.len(), 4 * (10 + 9 + 10 + 8));
+        bit_identical_on_gemm_0_15(cases);
     }
 
     /// `|a - b| / max(|b|, 1e-3)`.
@@ -366,18 +428,17 @@ mod tests {
     const METRIC_REL_TOL: f64 = 1e-4;
     const CHANGE_REL_TOL: f64 = 1e-3;
 
-    #[test]
-    fn optimised_update_on_the_fast_kernels_matches_the_reference_to_rounding() {
+    fn matches_to_rounding_on_the_fast_kernels(cases: Vec<(String, Spec, usize)>) {
         let (mut rng, replay) = replay();
-        for algo in Algo::ALL {
-            let (mut fast, mut plain) = engines(algo);
+        for (algo, spec, updates) in cases {
+            let (mut fast, mut plain) = engines(&spec);
             let start: Vec<Vec<f32>> = plain
                 .named_params()
                 .iter()
                 .map(|(_, p)| p.as_vec())
                 .collect();
-            for k in 0..UPDATES {
-                let batch = replay.sample(32, &mut rng);
+            for k in 0..updates {
+                let batch = replay.sample(spec.batch_size, &mut rng);
                 let mf = with_kernels(Kernels::Fast, || fast.update(&batch)).unwrap();
                 let mp = plain.update_reference(&batch).unwrap();
                 let pairs = [
@@ -423,5 +484,15 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn optimised_update_on_the_fast_kernels_matches_the_reference_to_rounding() {
+        matches_to_rounding_on_the_fast_kernels(presets());
+    }
+
+    #[test]
+    fn every_ablation_on_the_fast_kernels_matches_the_reference_to_rounding() {
+        matches_to_rounding_on_the_fast_kernels(ablations());
     }
 }

@@ -46,6 +46,34 @@ thread_local! {
     static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
     /// The masked output gradient of the backward pass.
     static G_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+    /// A second gradient buffer, for the ensemble's input gradients before their mask.
+    static SCRATCH_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// Runs `f` on `buf`'s first `len` elements, growing it (never shrinking) first.
+fn with_grown<R>(buf: &RefCell<Vec<f32>>, len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    let g = &mut *buf.borrow_mut();
+    if g.len() < len {
+        g.resize(len, 0.0);
+    }
+    f(&mut g[..len])
+}
+
+/// Runs `f` on this thread's buffer for the masked output gradient, `len` long. The
+/// buffer only grows, so that layers of other sizes in between (the actor's, the
+/// ensemble's) never make it zero-fill again.
+pub(super) fn with_grad_buf<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    G_BUF.with(|b| with_grown(b, len, f))
+}
+
+/// [`with_grad_buf`] on a second buffer, for use inside it.
+pub(super) fn with_scratch_buf<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    SCRATCH_BUF.with(|b| with_grown(b, len, f))
+}
+
+/// The kernels in force on this thread (see [`with_kernels`]).
+pub(super) fn current_kernels() -> Kernels {
+    KERNELS.with(Cell::get)
 }
 
 /// Runs `f` with dense layers computed by `kernels` on this thread.
@@ -70,6 +98,21 @@ pub struct View<'a> {
 }
 
 impl<'a> View<'a> {
+    /// Columns `first..` of the row-major `data` whose rows are `row_stride` apart: a
+    /// block of a wider matrix.
+    pub fn block(data: &'a [f32], row_stride: usize, first: usize) -> View<'a> {
+        View {
+            data: &data[first..],
+            strides: (row_stride, 1),
+        }
+    }
+    /// The transpose of [`View::block`].
+    pub fn block_transposed(data: &'a [f32], row_stride: usize, first: usize) -> View<'a> {
+        View {
+            data: &data[first..],
+            strides: (1, row_stride),
+        }
+    }
     /// The row-major `data` with `cols` columns.
     pub fn rows(data: &'a [f32], cols: usize) -> View<'a> {
         View {
@@ -97,28 +140,52 @@ pub fn gemm(
 ) {
     assert_eq!(dst.len(), m * n);
     // SAFETY: dst holds m x n initialised elements, borrowed mutably.
-    unsafe { gemm_raw(kernels, (m, k, n), dst.as_mut_ptr(), accumulate, a, b) }
+    unsafe { gemm_raw(kernels, (m, k, n), dst.as_mut_ptr(), n, accumulate, a, b) }
+}
+
+/// [`gemm()`] into columns `first..first + n` of the row-major `dst` whose rows are
+/// `row_stride` apart.
+pub fn gemm_block(
+    kernels: Kernels,
+    (m, k, n): (usize, usize, usize),
+    (dst, row_stride, first): (&mut [f32], usize, usize),
+    accumulate: bool,
+    a: View,
+    b: View,
+) {
+    assert!(first + n <= row_stride && m * row_stride <= dst.len());
+    // SAFETY: the assert keeps the m x n block inside dst, borrowed mutably.
+    unsafe {
+        let dst = dst.as_mut_ptr().add(first);
+        gemm_raw(kernels, (m, k, n), dst, row_stride, accumulate, a, b)
+    }
 }
 
 /// `a (m x k) b (k x n)` into a new row-major vector, written without zeroing it first.
-fn product(kernels: Kernels, (m, k, n): (usize, usize, usize), a: View, b: View) -> Vec<f32> {
+pub(super) fn product(
+    kernels: Kernels,
+    (m, k, n): (usize, usize, usize),
+    a: View,
+    b: View,
+) -> Vec<f32> {
     let mut out: Vec<f32> = Vec::with_capacity(m * n);
     // SAFETY: without accumulation gemm writes every element of the m x n destination
     // and reads none, so all m * n elements are initialised before the length is set.
     unsafe {
-        gemm_raw(kernels, (m, k, n), out.as_mut_ptr(), false, a, b);
+        gemm_raw(kernels, (m, k, n), out.as_mut_ptr(), n, false, a, b);
         out.set_len(m * n);
     }
     out
 }
 
 /// # Safety
-/// `dst` must be valid for writes of `m * n` elements (and reads, when `accumulate`),
-/// and alias neither operand.
+/// `dst` must be valid for writes of an `m x n` matrix whose rows are `dst_rs` apart
+/// (and reads, when `accumulate`), and alias neither operand.
 unsafe fn gemm_raw(
     kernels: Kernels,
     (m, k, n): (usize, usize, usize),
     dst: *mut f32,
+    dst_rs: usize,
     accumulate: bool,
     a: View,
     b: View,
@@ -139,7 +206,7 @@ unsafe fn gemm_raw(
                 k,
                 dst,
                 1,
-                n as isize,
+                dst_rs as isize,
                 accumulate,
                 a.data.as_ptr(),
                 a_cs,
@@ -177,13 +244,13 @@ const POOL_MAX: usize = 64;
 /// A copy of a tensor's data (dfdx 0.13 lends no slice of it) in a buffer taken from
 /// this thread's pool and given back when dropped, so that copies need no fresh
 /// allocation or zeroing once the pool has warmed up.
-struct Copied {
+pub(super) struct Copied {
     buf: Vec<f32>,
     len: usize,
 }
 
 impl Copied {
-    fn of(t: &Mat) -> Copied {
+    pub(super) fn of(t: &Mat) -> Copied {
         let (r, c) = *t.shape();
         let len = r * c;
         let mut buf = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
@@ -195,7 +262,7 @@ impl Copied {
         Copied { buf, len }
     }
 
-    fn data(&self) -> &[f32] {
+    pub(super) fn data(&self) -> &[f32] {
         &self.buf[..self.len]
     }
 }
@@ -235,8 +302,40 @@ elementwise_simd! {
 }
 
 elementwise_simd! {
+    // `g[r, j] = 0 + d[r, j]` where the ReLU was open, `h[r, j] > 0` (everywhere without
+    // `open`), else `0`, for the `cols` columns of the row-major `g`; `d` and `h` are
+    // blocks `(data, row_stride, first column)` of wider matrices.
+    pub(super) fn masked_grad(
+        g: &mut [f32],
+        cols: usize,
+        d: (&[f32], usize, usize),
+        open: Option<(&[f32], usize, usize)>
+    ) {
+        let (d, d_rs, d_first) = d;
+        for (r, g) in g.chunks_exact_mut(cols).enumerate() {
+            let d = &d[r * d_rs + d_first..r * d_rs + d_first + cols];
+            match open {
+                Some((h, h_rs, h_first)) => {
+                    let h = &h[r * h_rs + h_first..r * h_rs + h_first + cols];
+                    // Branch-free, as in `mask_grad`.
+                    for ((g, d), h) in g.iter_mut().zip(d).zip(h) {
+                        let keep = (-((*h > 0.0) as i32)) as u32;
+                        *g = f32::from_bits((0.0 + d).to_bits() & keep);
+                    }
+                }
+                None => {
+                    for (g, d) in g.iter_mut().zip(d) {
+                        *g = 0.0 + d;
+                    }
+                }
+            }
+        }
+    }
+}
+
+elementwise_simd! {
     // `db[j] += g[i, j]` for each row `i` in order.
-    fn add_row_sums(db: &mut [f32], g: &[f32]) {
+    pub(super) fn add_row_sums(db: &mut [f32], g: &[f32]) {
         for row in g.chunks_exact(db.len()) {
             for (d, gj) in db.iter_mut().zip(row) {
                 *d += gj;
@@ -246,14 +345,31 @@ elementwise_simd! {
 }
 
 elementwise_simd! {
-    // `y[i, j] = act(y[i, j] + b[j])` over the rows of `y`, the sum and `max(., 0)` in
-    // dfdx's order.
-    fn add_bias_act(y: &mut [f32], bias: &[f32], relu: bool) {
-        for row in y.chunks_exact_mut(bias.len()) {
+    // `y[i, first + j] = act(y[i, first + j] + b[j])` over the rows of `y`, each
+    // `row_stride` long, the sum and `max(., 0)` in dfdx's order; where `open` is
+    // given, it records `y > 0` at the same places.
+    pub(super) fn add_bias_act(
+        y: &mut [f32],
+        bias: &[f32],
+        relu: bool,
+        block: (usize, usize),
+        open: Option<&mut [bool]>
+    ) {
+        let (row_stride, first) = block;
+        let cols = bias.len();
+        let mut open = open;
+        for (r, row) in y.chunks_exact_mut(row_stride).enumerate() {
+            let row = &mut row[first..first + cols];
             for (v, bj) in row.iter_mut().zip(bias) {
                 *v += bj;
                 if relu {
                     *v = v.max(0.0);
+                }
+            }
+            if let Some(open) = open.as_deref_mut() {
+                let at = r * row_stride + first;
+                for (o, v) in open[at..at + cols].iter_mut().zip(row.iter()) {
+                    *o = *v > 0.0;
                 }
             }
         }
@@ -287,7 +403,7 @@ where
     T: Tape<f32, Cpu> + Merge<R>,
     R: Tape<f32, Cpu>,
 {
-    let kernels = KERNELS.with(Cell::get);
+    let kernels = current_kernels();
     if kernels == Kernels::Dfdx {
         return linear_dfdx(x, w, b, relu);
     }
@@ -315,24 +431,19 @@ where
     // The backward pass reads X (for dW) and W (for dX): it keeps those copies.
     let xv = (backward && param_grads).then_some(xv);
     let wv = (backward && x_grad).then_some(wv);
-    add_bias_act(&mut y, bias.data(), relu);
     // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
-    let open: Vec<bool> = if relu && backward {
-        y.iter().map(|v| *v > 0.0).collect()
-    } else {
-        Vec::new()
-    };
+    let mut open: Vec<bool> = vec![false; if relu && backward { n * m } else { 0 }];
+    let record = (!open.is_empty()).then_some(&mut open[..]);
+    add_bias_act(&mut y, bias.data(), relu, (m, 0), record);
     let y = x.device().tensor_from_vec(y, (n, m));
 
     let mut tape = x_tape.merge(w_tape).merge(b_tape);
     if backward {
         let y_key = y.clone();
         tape.add_backward_op(move |grads| {
-            G_BUF.with(|gb| -> Result<(), CpuError> {
-                let g = &mut *gb.borrow_mut();
+            with_grad_buf(n * m, |g| {
                 // G = 0 + dY where Y > 0 (dfdx's ReLU then sum backward, -0 made +0).
                 let dy = grads.get_or_alloc_mut(&y_key)?;
-                g.resize(n * m, 0.0);
                 mask_grad(g, dy, relu.then_some(&open[..]));
                 if let Some(xv) = &xv {
                     // db += sum over rows of G, row by row (dfdx's broadcast backward).

@@ -2,5 +2,6 @@
 //! ([`linear`]), the critic ensemble's layers as one op each ([`ensemble`]), and the
 //! element-wise passes they and Adam share at the CPU's vector width (`simd`).
 
+pub mod ensemble;
 pub mod linear;
 pub(crate) mod simd;

@@ -1,13 +1,13 @@
 //! Element-wise loops at the widest vector width the CPU has (AVX-512, else AVX2).
 
-/// Defines `fn name(args) body` that runs `body` compiled for AVX-512 when the CPU has
+/// Defines `[vis] fn name(args) body` that runs `body` compiled for AVX-512 when the CPU has
 /// it, else for AVX2 when it has that (both detected at run time), else for the build's
 /// baseline. Meant for element-wise loops: each element's arithmetic is the same at any
 /// width (no sum is reordered, and no multiply and add are fused, since Rust never
 /// contracts them on its own), so every tier gives the same bits.
 macro_rules! elementwise_simd {
-    (fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
-        fn $name($($arg: $ty),*) {
+    ($vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $body:block) => {
+        $vis fn $name($($arg: $ty),*) {
             #[inline(always)]
             fn plain($($arg: $ty),*) $body
             /// # Safety

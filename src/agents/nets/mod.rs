@@ -10,6 +10,7 @@
 pub mod adam;
 pub mod policy;
 
+use crate::agents::kernels::ensemble::ensemble_mlp;
 use crate::agents::kernels::linear::linear;
 use crate::agents::tensor::{fresh, mat, Mat, Traced};
 use dfdx::prelude::*;
@@ -115,6 +116,42 @@ impl Mlp {
             .flat_map(|i| [format!("{prefix}.{i}.w"), format!("{prefix}.{i}.b")])
             .collect()
     }
+}
+
+/// The networks `nets` (all of the same sizes) on one input `x` as one
+/// [`ensemble_mlp`] op, `param` giving each parameter its tape (a fresh leaky one to
+/// train, none when frozen). Returns the outputs side by side, `[f_1(x) | ... |
+/// f_M(x)]`; `x` itself gets no gradient.
+fn ensemble<T, R>(nets: &[&Mlp], x: Mat<T>, param: impl Fn(&Mat) -> Mat<R>) -> Mat<T>
+where
+    T: Tape<f32, Cpu> + Merge<R>,
+    R: Tape<f32, Cpu>,
+{
+    let first = nets.first().expect("an ensemble needs a network");
+    assert!(nets.iter().all(|n| n.relu_last == first.relu_last));
+    let members = nets
+        .iter()
+        .map(|net| {
+            net.layers
+                .iter()
+                .map(|(w, b)| (param(w), param(b)))
+                .collect()
+        })
+        .collect();
+    ensemble_mlp(x, members, first.relu_last)
+}
+
+/// The frozen networks `nets` on one input: `[f_1(x) | ... | f_M(x)]`, `n x M` for
+/// networks of one output (the target critics' values at `(s', a')`).
+pub fn ensemble_forward(nets: &[&Mlp], x: Mat) -> Mat {
+    ensemble(nets, x, Mat::clone)
+}
+
+/// [`ensemble_forward`] with every network's parameters traced (the critics' step):
+/// `backward()` of anything computed from the output yields gradients for each
+/// network's [`Mlp::params`]; the input, a batch of state-action pairs, gets none.
+pub fn ensemble_forward_traced(nets: &[&Mlp], x: Traced) -> Traced {
+    ensemble(nets, x, |p| p.trace(Gradients::leaky()))
 }
 
 /// Polyak averaging `target <- tau * online + (1 - tau) * target`, parameter by
