@@ -2,7 +2,7 @@
 //! first step against the formula), the divergence guard, determinism of whole runs, and
 //! what a real run stores in its replay buffer.
 
-use opac::agents::nets::polyak;
+use opac::agents::nets::Mlp;
 use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::trainer::{RunOptions, Trainer};
 use opac::agents::spec::{Algo, Spec};
@@ -53,19 +53,35 @@ fn values(ms: &[&Mat]) -> Vec<Vec<f32>> {
     ms.iter().map(|m| m.as_vec()).collect()
 }
 
+/// A one-layer 2 -> 2 network with these weights and bias, set through `layers_mut`
+/// (so after any copy of its values that `Mlp::new` made).
+fn net(w: [f32; 4], b: [f32; 2]) -> Mlp {
+    let dev = opac::agents::tensor::device();
+    let mut m = Mlp::new(&dev, &[2, 2], false, &mut ChaCha8Rng::seed_from_u64(0));
+    m.layers_mut()[0] = (mat(&dev, w.to_vec(), 2, 2), mat(&dev, b.to_vec(), 1, 2));
+    m
+}
+
 #[test]
 fn polyak_with_tau_one_copies_and_with_tau_zero_changes_nothing() {
     let dev = opac::agents::tensor::device();
-    let online = mat(&dev, vec![1.0, 2.0, 3.0, 4.0], 2, 2);
-    let start = vec![-1.0, 0.5, 0.0, 10.0];
-    let mut target = mat(&dev, start.clone(), 2, 2);
-    polyak(&mut [&mut target], &[&online], 0.0);
-    assert_eq!(target.as_vec(), start);
-    polyak(&mut [&mut target], &[&online], 0.25);
+    let online = net([1.0, 2.0, 3.0, 4.0], [1.0, -1.0]);
+    let start = [-1.0, 0.5, 0.0, 10.0];
+    let mut target = net(start, [0.0, 0.0]);
+    let w = |m: &Mlp| m.layers()[0].0.as_vec();
+    target.polyak_from(&online, 0.0);
+    assert_eq!(w(&target), start);
+    target.polyak_from(&online, 0.25);
     // 0.25 * online + 0.75 * target.
-    assert_eq!(target.as_vec(), vec![-0.5, 0.875, 0.75, 8.5]);
-    polyak(&mut [&mut target], &[&online], 1.0);
-    assert_eq!(target.as_vec(), online.as_vec());
+    assert_eq!(w(&target), vec![-0.5, 0.875, 0.75, 8.5]);
+    assert_eq!(target.layers()[0].1.as_vec(), vec![0.25, -0.25]);
+    // The values the forward pass reads in place of the tensors agree with them:
+    // x = (1, 1) gives x W + b = (-0.5 + 0.75 + 0.25, 0.875 + 8.5 - 0.25).
+    let x = mat(&dev, vec![1.0, 1.0], 1, 2);
+    assert_eq!(target.forward(x).as_vec(), vec![0.5, 9.125]);
+    target.polyak_from(&online, 1.0);
+    assert_eq!(w(&target), w(&online));
+    assert_eq!(target.param_values()[0].as_slice(), &w(&online)[..]);
 
     // The same through the engine, over every target network (and TADD's history).
     let mut e = Engine::new(small(Algo::Tadd), 3, &[-1.0; 2], &[1.0; 2], 1).unwrap();

@@ -35,7 +35,7 @@ impl Net64 {
         let f64s = |t: &Mat| t.as_vec().into_iter().map(f64::from).collect::<Vec<_>>();
         Net64 {
             layers: m
-                .layers
+                .layers()
                 .iter()
                 .map(|(w, b)| (f64s(w), f64s(b), w.shape().0, w.shape().1))
                 .collect(),

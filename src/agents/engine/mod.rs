@@ -15,9 +15,7 @@
 
 use crate::agents::nets::adam::Adam;
 use crate::agents::nets::policy::{Actor, Bounds, Frozen, Mode, Scalar, Train};
-use crate::agents::nets::{
-    all_finite, copy_values, ensemble_forward, ensemble_forward_traced, polyak, Mlp,
-};
+use crate::agents::nets::{all_finite, ensemble_forward, ensemble_forward_traced, Mlp};
 use crate::agents::replay::Batch;
 use crate::agents::spec::{ActorQ, AlphaLoss, CheckedSpec, PolicyKind, Spec, SpecError};
 use crate::agents::tensor::{mat, Mat};
@@ -615,10 +613,9 @@ impl Engine {
         let mut grads = total.expect("at least one critic").backward();
         for (critic, opt) in self.critics.iter_mut().zip(&mut self.critic_opts) {
             let bc = opt.begin_step();
-            for (j, p) in critic.params_mut().into_iter().enumerate() {
-                let g = grads.get_or_alloc_mut(&*p).expect("CPU allocation");
-                opt.step_param(j, bc, p, g);
-            }
+            critic
+                .step_params(&mut grads, |j, p, g| opt.step_slice(j, bc, p, g))
+                .expect("CPU allocation");
         }
         if !mean_q.is_finite() {
             return Err(self.diverged("Q-value"));
@@ -640,10 +637,14 @@ impl Engine {
             return Err(self.diverged("actor loss"));
         }
         let mut grads = loss.backward();
-        let bc = self.actor_opt.begin_step();
-        for (j, p) in self.actor.params_mut().into_iter().enumerate() {
-            let g = grads.get_or_alloc_mut(&*p).expect("CPU allocation");
-            self.actor_opt.step_param(j, bc, p, g);
+        let opt = &mut self.actor_opt;
+        let bc = opt.begin_step();
+        // Adam's state is one list over the actor's networks in turn.
+        let mut first = 0;
+        for net in self.actor.nets_mut() {
+            net.step_params(&mut grads, |j, p, g| opt.step_slice(first + j, bc, p, g))
+                .expect("CPU allocation");
+            first += net.params().len();
         }
         Ok((lv, log_pi_values))
     }
@@ -722,10 +723,12 @@ impl Engine {
     /// the newest target of each critic past the second joins its history.
     pub fn polyak_targets(&mut self, tau: f32) {
         for (t, o) in self.critic_targets.iter_mut().zip(&self.critics) {
-            polyak(&mut t.params_mut(), &o.params(), tau);
+            t.polyak_from(o, tau);
         }
         if let Some(t) = &mut self.actor_target {
-            polyak(&mut t.params_mut(), &self.actor.params(), tau);
+            for (t, o) in t.nets_mut().into_iter().zip(self.actor.nets()) {
+                t.polyak_from(o, tau);
+            }
         }
         for (hist, t) in self
             .history
@@ -735,9 +738,7 @@ impl Engine {
             // The oldest snapshot's tensors take the newest values (same values as a
             // fresh copy, without allocating).
             let mut oldest = hist.pop_front().expect("K >= 1 snapshots");
-            for (o, p) in oldest.params_mut().into_iter().zip(t.params()) {
-                copy_values(o, p);
-            }
+            oldest.copy_values_from(t);
             hist.push_back(oldest);
         }
     }

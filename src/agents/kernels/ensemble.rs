@@ -35,9 +35,24 @@ use super::linear::{
 };
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
+use std::sync::Arc;
 
-/// One member's layers, `(W_l, b_l)` with `W_l: d_l x d_l+1`, `b_l: 1 x d_l+1`.
-pub type MemberLayers<R> = Vec<(Mat<R>, Mat<R>)>;
+/// One layer of one member: its parameters `W: d_l x d_l+1` and `b: 1 x d_l+1` (with
+/// their tapes, as keys of their gradients) and their values, which the op reads
+/// instead of copying them out of the tensors.
+pub struct LayerParams<R> {
+    /// The weights.
+    pub w: Mat<R>,
+    /// The bias.
+    pub b: Mat<R>,
+    /// `W`'s values, row-major.
+    pub w_values: Arc<Vec<f32>>,
+    /// `b`'s values.
+    pub b_values: Arc<Vec<f32>>,
+}
+
+/// One member's layers, first to last.
+pub type MemberLayers<R> = Vec<LayerParams<R>>;
 
 /// The MLPs `members` (all of the same sizes, ReLU between layers and after the last
 /// when `relu_last`) on the shared input `x` (`n x d_0`) as one tape op (see the module
@@ -58,8 +73,8 @@ where
     let depth = members[0].len();
     assert!(depth >= 1, "a network needs a layer");
     // d_0 .. d_L, the same for every member.
-    let mut sizes = vec![members[0][0].0.shape().0];
-    sizes.extend(members[0].iter().map(|(w, _)| w.shape().1));
+    let mut sizes = vec![members[0][0].w.shape().0];
+    sizes.extend(members[0].iter().map(|p| p.w.shape().1));
     let (n, d0) = *x.shape();
     assert_eq!(d0, sizes[0], "input width");
     let relu_after = |l: usize| l + 1 < depth || relu_last;
@@ -67,39 +82,44 @@ where
     let (x, mut tape) = x.split_tape();
     let mut weights: Vec<Vec<Mat>> = Vec::with_capacity(count);
     let mut biases: Vec<Vec<Mat>> = Vec::with_capacity(count);
+    // wv[i][l], bv[i][l]: member i's values of W_l and b_l.
+    let mut wv: Vec<Vec<Arc<Vec<f32>>>> = Vec::with_capacity(count);
+    let mut bv: Vec<Vec<Arc<Vec<f32>>>> = Vec::with_capacity(count);
     for layers in members {
         assert_eq!(layers.len(), depth, "every member as deep");
         let (mut ws, mut bs) = (Vec::with_capacity(depth), Vec::with_capacity(depth));
-        for (l, (w, b)) in layers.into_iter().enumerate() {
-            assert_eq!(*w.shape(), (sizes[l], sizes[l + 1]), "every member alike");
-            assert_eq!(*b.shape(), (1, sizes[l + 1]), "every member alike");
-            let (w, w_tape) = w.split_tape();
-            let (b, b_tape) = b.split_tape();
+        let (mut wvs, mut bvs) = (Vec::with_capacity(depth), Vec::with_capacity(depth));
+        for (l, p) in layers.into_iter().enumerate() {
+            let (k, m) = (sizes[l], sizes[l + 1]);
+            assert_eq!(*p.w.shape(), (k, m), "every member alike");
+            assert_eq!(*p.b.shape(), (1, m), "every member alike");
+            assert!(
+                p.w_values.len() == k * m && p.b_values.len() == m,
+                "values' sizes"
+            );
+            let (w, w_tape) = p.w.split_tape();
+            let (b, b_tape) = p.b.split_tape();
             tape = tape.merge(w_tape).merge(b_tape);
             ws.push(w);
             bs.push(b);
+            wvs.push(p.w_values);
+            bvs.push(p.b_values);
         }
         weights.push(ws);
         biases.push(bs);
+        wv.push(wvs);
+        bv.push(bvs);
     }
     let backward = R::OWNS_TAPE;
 
     let xv = Copied::of(&x);
-    let wv: Vec<Vec<Copied>> = weights
-        .iter()
-        .map(|ws| ws.iter().map(Copied::of).collect())
-        .collect();
-    let bv: Vec<Vec<Vec<f32>>> = biases
-        .iter()
-        .map(|bs| bs.iter().map(|b| b.as_vec()).collect())
-        .collect();
 
     // H_0 = act(X [W_0,1 | ... | W_0,M] + [b_0,1 | ... | b_0,M]), one product.
     let (d1, w0) = (sizes[1], count * sizes[1]);
     let mut w_side = Vec::with_capacity(d0 * w0);
     for r in 0..d0 {
         for w in &wv {
-            w_side.extend_from_slice(&w[0].data()[r * d1..(r + 1) * d1]);
+            w_side.extend_from_slice(&w[0][r * d1..(r + 1) * d1]);
         }
     }
     let (a, b) = (View::rows(xv.data(), d0), View::rows(&w_side, w0));
@@ -126,7 +146,7 @@ where
                 None => View::block(&h0, w0, i * k),
                 Some(h) => View::rows(h, k),
             };
-            let b = View::rows(wv[i][l].data(), m);
+            let b = View::rows(&wv[i][l], m);
             if l + 1 < depth {
                 let mut h = product(kernels, (n, k, m), a, b);
                 add_bias_act(&mut h, &bv[i][l], relu_after(l), (m, 0), None);
@@ -179,7 +199,7 @@ where
                                 break;
                             }
                             // G_l-1,i = (G_l,i W_l,i^T) * 1[H_l-1,i > 0]
-                            let wt = View::transposed(wv[i][l].data(), m);
+                            let wt = View::transposed(&wv[i][l], m);
                             let d = &mut d_buf[..n * k];
                             gemm_block(kernels, (n, m, k), (d, k, 0), false, gv, wt);
                             let h = match l {
@@ -253,10 +273,22 @@ mod tests {
                         .collect()
                 })
                 .collect();
+            let with_values = |layers: Vec<(Traced, Traced)>| -> MemberLayers<_> {
+                let layers = layers.into_iter();
+                layers
+                    .map(|(w, b)| LayerParams {
+                        w_values: Arc::new(w.as_vec()),
+                        b_values: Arc::new(b.as_vec()),
+                        w,
+                        b,
+                    })
+                    .collect()
+            };
             let xt: Traced = x.clone().traced(Gradients::leaky());
             let depth = sizes.len() - 1;
             let y = if fused {
-                ensemble_mlp(xt, traced, case.relu_last)
+                let members = traced.into_iter().map(with_values).collect();
+                ensemble_mlp(xt, members, case.relu_last)
             } else {
                 let cols = traced.into_iter().map(|layers| {
                     let mut h = xt.retaped();
@@ -365,15 +397,15 @@ mod tests {
         // Two one-layer members of 2 -> 2 with a ReLU: W_1 = I, b_1 = 0;
         // W_2 = [[1, 1], [0, 1]], b_2 = (-4, 0).
         let x = mat(&dev, vec![1.0, 2.0, 3.0, -1.0], 2, 2);
+        let layer = |w: Vec<f32>, b: Vec<f32>| LayerParams {
+            w: mat(&dev, w.clone(), 2, 2),
+            b: mat(&dev, b.clone(), 1, 2),
+            w_values: Arc::new(w),
+            b_values: Arc::new(b),
+        };
         let members = vec![
-            vec![(
-                mat(&dev, vec![1.0, 0.0, 0.0, 1.0], 2, 2),
-                mat(&dev, vec![0.0, 0.0], 1, 2),
-            )],
-            vec![(
-                mat(&dev, vec![1.0, 1.0, 0.0, 1.0], 2, 2),
-                mat(&dev, vec![-4.0, 0.0], 1, 2),
-            )],
+            vec![layer(vec![1.0, 0.0, 0.0, 1.0], vec![0.0, 0.0])],
+            vec![layer(vec![1.0, 1.0, 0.0, 1.0], vec![-4.0, 0.0])],
         ];
         let y = ensemble_mlp(x, members, true);
         // Row 1: (1, 2) | relu(1 - 4, 1 + 2) = (0, 3); row 2: relu(3, -1) = (3, 0) |

@@ -28,6 +28,7 @@ use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
 use std::cell::{Cell, RefCell};
+use std::sync::Arc;
 
 /// What computes a dense layer (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -403,6 +404,52 @@ where
     T: Tape<f32, Cpu> + Merge<R>,
     R: Tape<f32, Cpu>,
 {
+    linear_with_values(x, (w, b), None, relu, input_grad)
+}
+
+/// A layer's `(W, b)` values, shared with their owner (see [`linear_with_values`]).
+pub type SharedValues = (Arc<Vec<f32>>, Arc<Vec<f32>>);
+
+/// A parameter's values for [`linear_with_values`]: shared with its owner, or copied
+/// out of its tensor.
+enum Values {
+    Shared(Arc<Vec<f32>>),
+    Copied(Copied),
+}
+
+impl Values {
+    fn of(t: &Mat, shared: Option<Arc<Vec<f32>>>) -> Values {
+        match shared {
+            Some(v) => {
+                assert_eq!(v.len(), t.shape().0 * t.shape().1, "values' size");
+                Values::Shared(v)
+            }
+            None => Values::Copied(Copied::of(t)),
+        }
+    }
+
+    fn data(&self) -> &[f32] {
+        match self {
+            Values::Shared(v) => v,
+            Values::Copied(c) => c.data(),
+        }
+    }
+}
+
+/// [`linear`] given `W`'s and `b`'s values, which it then reads instead of copying
+/// them out of the tensors (they must be equal: the owner keeps them so, see
+/// [`crate::agents::nets::Mlp`]). [`Kernels::Dfdx`] reads the tensors.
+pub fn linear_with_values<T, R>(
+    x: Mat<T>,
+    (w, b): (Mat<R>, Mat<R>),
+    values: Option<SharedValues>,
+    relu: bool,
+    input_grad: bool,
+) -> Mat<T>
+where
+    T: Tape<f32, Cpu> + Merge<R>,
+    R: Tape<f32, Cpu>,
+{
     let kernels = current_kernels();
     if kernels == Kernels::Dfdx {
         return linear_dfdx(x, w, b, relu);
@@ -420,8 +467,9 @@ where
     let backward = param_grads || x_grad;
 
     // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
-    let bias = Copied::of(&b);
-    let (xv, wv) = (Copied::of(&x), Copied::of(&w));
+    let (w_values, b_values) = values.unzip();
+    let bias = Values::of(&b, b_values);
+    let (xv, wv) = (Copied::of(&x), Values::of(&w, w_values));
     let mut y = product(
         kernels,
         (n, k, m),

@@ -6,31 +6,47 @@
 //! uses them frozen, for target values and for the actor's pass through a critic.
 //! Initialisation is PyTorch's default for `nn.Linear`: `U(-1/sqrt(in), 1/sqrt(in))` for
 //! weights and biases, drawn from our own seeded generator.
+//!
+//! dfdx 0.13 lends no slice of a tensor's data, so every read of a parameter tensor is
+//! a copy. An [`Mlp`] therefore keeps its parameters' values a second time, as shared
+//! vectors ([`Mlp::param_values`]) that the critic ensemble reads without copying and
+//! that Adam, Polyak and TADD's snapshots update in place before writing the tensors
+//! ([`Mlp::step_params`], [`Mlp::polyak_from`], [`Mlp::copy_values_from`]). The copy is
+//! known to equal the tensors because every other write goes through `&mut` access
+//! ([`Mlp::params_mut`], [`Mlp::layers_mut`]), which drops it; it is rebuilt from the
+//! tensors on the next in-place update.
 
 pub mod adam;
 pub mod policy;
 
-use crate::agents::kernels::ensemble::ensemble_mlp;
-use crate::agents::kernels::linear::linear;
+use crate::agents::kernels::ensemble::{ensemble_mlp, LayerParams};
+use crate::agents::kernels::linear::{linear_with_values, SharedValues};
+use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::{fresh, mat, Mat, Traced};
 use dfdx::prelude::*;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use std::sync::Arc;
 
 /// Layers `sizes[0] -> sizes[1] -> ... -> sizes[L]`, ReLU between layers and, when
 /// `relu_last`, after the last.
 #[derive(Debug, Clone)]
 pub struct Mlp {
     /// `(W, b)` per layer, `W: in x out`, `b: 1 x out`.
-    pub layers: Vec<(Mat, Mat)>,
+    layers: Vec<(Mat, Mat)>,
     /// A ReLU after the last layer too (an actor's trunk), not only between layers.
     pub relu_last: bool,
+    /// The parameters' values in the order of [`Mlp::params`], equal to the tensors'
+    /// where present (see the module doc); shared with the ensemble's backward pass
+    /// until it has run, so that updating them in place copies nothing.
+    values: Option<Vec<Arc<Vec<f32>>>>,
 }
 
 impl Mlp {
     /// Layers of `sizes`, initialised as PyTorch's `nn.Linear` from `rng`.
     pub fn new(dev: &Cpu, sizes: &[usize], relu_last: bool, rng: &mut ChaCha8Rng) -> Mlp {
         assert!(sizes.len() >= 2, "an MLP needs an input and an output size");
+        let mut values = Vec::with_capacity(2 * (sizes.len() - 1));
         let layers = sizes
             .windows(2)
             .map(|io| {
@@ -39,12 +55,97 @@ impl Mlp {
                 let mut draw = |n: usize| -> Vec<f32> {
                     (0..n).map(|_| rng.gen_range(-bound..bound)).collect()
                 };
-                let w = mat(dev, draw(i * o), i, o);
-                let b = mat(dev, draw(o), 1, o);
-                (w, b)
+                let (w, b) = (draw(i * o), draw(o));
+                values.push(Arc::new(w.clone()));
+                values.push(Arc::new(b.clone()));
+                (mat(dev, w, i, o), mat(dev, b, 1, o))
             })
             .collect();
-        Mlp { layers, relu_last }
+        Mlp {
+            layers,
+            relu_last,
+            values: Some(values),
+        }
+    }
+
+    /// The layers `(W, b)`, `W: in x out`, `b: 1 x out`.
+    pub fn layers(&self) -> &[(Mat, Mat)] {
+        &self.layers
+    }
+
+    /// The layers, mutable (drops the copy of their values).
+    pub fn layers_mut(&mut self) -> &mut [(Mat, Mat)] {
+        self.values = None;
+        &mut self.layers
+    }
+
+    /// Every parameter's values in the order of [`Mlp::params`]: shared, without a
+    /// copy, where the copy is current; else copied out of the tensors.
+    pub fn param_values(&self) -> Vec<Arc<Vec<f32>>> {
+        match &self.values {
+            Some(v) => v.clone(),
+            None => self.params().iter().map(|p| Arc::new(p.as_vec())).collect(),
+        }
+    }
+
+    /// The copy of the values, rebuilt from the tensors where it was dropped.
+    fn values_mut(&mut self) -> &mut Vec<Arc<Vec<f32>>> {
+        if self.values.is_none() {
+            self.values = Some(self.param_values());
+        }
+        self.values.as_mut().expect("just built")
+    }
+
+    /// Updates every parameter in place, `f(j, values of parameter j, its gradient)`,
+    /// the gradients read from `grads` (allocated as zeros where absent), then writes
+    /// the tensors: one copy per parameter instead of two.
+    pub fn step_params(
+        &mut self,
+        grads: &mut Gradients<f32, Cpu>,
+        mut f: impl FnMut(usize, &mut [f32], &[f32]),
+    ) -> Result<(), CpuError> {
+        self.values_mut();
+        let values = self.values.as_mut().expect("just built");
+        let tensors = self.layers.iter_mut().flat_map(|(w, b)| [w, b]);
+        for (j, (t, v)) in tensors.zip(values.iter_mut()).enumerate() {
+            let g = grads.get_or_alloc_mut(&*t)?;
+            let v = Arc::make_mut(v);
+            f(j, v, g);
+            t.copy_from(v);
+        }
+        Ok(())
+    }
+
+    /// Polyak averaging from `online` (same sizes), `self <- tau online + (1 - tau)
+    /// self`, computed as dfdx's `axpy` computes it, `self (1 - tau) + online tau`.
+    pub fn polyak_from(&mut self, online: &Mlp, tau: f32) {
+        let source = online.param_values();
+        let values = self.values_mut();
+        for (v, o) in values.iter_mut().zip(&source) {
+            let v = Arc::make_mut(v);
+            assert_eq!(v.len(), o.len());
+            polyak_slice(v, o, tau);
+        }
+        self.write_tensors();
+    }
+
+    /// Takes `other`'s values (same sizes), keeping its own tensors (and their ids).
+    pub fn copy_values_from(&mut self, other: &Mlp) {
+        let source = other.param_values();
+        let values = self.values_mut();
+        for (v, o) in values.iter_mut().zip(&source) {
+            Arc::make_mut(v).copy_from_slice(o);
+        }
+        self.write_tensors();
+    }
+
+    /// The tensors take the values of the copy.
+    fn write_tensors(&mut self) {
+        let values = self.values.as_ref().expect("values to write");
+        let tensors = self.layers.iter_mut().flat_map(|(w, b)| [w, b]);
+        for (t, v) in tensors.zip(values) {
+            t.copy_from(v);
+        }
     }
 
     fn relu_after(&self, i: usize) -> bool {
@@ -56,9 +157,16 @@ impl Mlp {
     pub fn forward<T: Tape<f32, Cpu> + Merge<NoneTape>>(&self, x: Mat<T>) -> Mat<T> {
         let mut h = x;
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            h = linear(h, w.clone(), b.clone(), self.relu_after(i), true);
+            let params = (w.clone(), b.clone());
+            h = linear_with_values(h, params, self.layer_values(i), self.relu_after(i), true);
         }
         h
+    }
+
+    /// Layer `i`'s `(W, b)` values, where the copy is current.
+    fn layer_values(&self, i: usize) -> Option<SharedValues> {
+        let v = self.values.as_ref()?;
+        Some((v[2 * i].clone(), v[2 * i + 1].clone()))
     }
 
     /// Forward with traced parameters: `backward()` of anything computed from the
@@ -76,10 +184,10 @@ impl Mlp {
     fn traced(&self, x: Traced, input_grad: bool) -> Traced {
         let mut h = x;
         for (i, (w, b)) in self.layers.iter().enumerate() {
-            h = linear(
+            h = linear_with_values(
                 h,
-                w.trace(Gradients::leaky()),
-                b.trace(Gradients::leaky()),
+                (w.trace(Gradients::leaky()), b.trace(Gradients::leaky())),
+                self.layer_values(i),
                 self.relu_after(i),
                 input_grad || i > 0,
             );
@@ -97,6 +205,12 @@ impl Mlp {
                 .map(|(w, b)| (fresh(w), fresh(b)))
                 .collect(),
             relu_last: self.relu_last,
+            values: Some(
+                self.param_values()
+                    .iter()
+                    .map(|v| Arc::new(v.to_vec()))
+                    .collect(),
+            ),
         }
     }
 
@@ -105,8 +219,10 @@ impl Mlp {
         self.layers.iter().flat_map(|(w, b)| [w, b]).collect()
     }
 
-    /// The parameters, mutable, in the order of [`Mlp::params`].
+    /// The parameters, mutable, in the order of [`Mlp::params`] (drops the copy of
+    /// their values).
     pub fn params_mut(&mut self) -> Vec<&mut Mat> {
+        self.values = None;
         self.layers.iter_mut().flat_map(|(w, b)| [w, b]).collect()
     }
 
@@ -132,9 +248,16 @@ where
     let members = nets
         .iter()
         .map(|net| {
+            let values = net.param_values();
             net.layers
                 .iter()
-                .map(|(w, b)| (param(w), param(b)))
+                .zip(values.chunks_exact(2))
+                .map(|((w, b), v)| LayerParams {
+                    w: param(w),
+                    b: param(b),
+                    w_values: v[0].clone(),
+                    b_values: v[1].clone(),
+                })
                 .collect()
         })
         .collect();
@@ -154,15 +277,12 @@ pub fn ensemble_forward_traced(nets: &[&Mlp], x: Traced) -> Traced {
     ensemble(nets, x, |p| p.trace(Gradients::leaky()))
 }
 
-/// Polyak averaging `target <- tau * online + (1 - tau) * target`, parameter by
-/// parameter (Algorithm 1 prints the weights the other way round; see the module doc
-/// of [`crate::agents`]).
-pub fn polyak(target: &mut [&mut Mat], online: &[&Mat], tau: f32) {
-    assert_eq!(target.len(), online.len());
-    for (t, o) in target.iter_mut().zip(online) {
-        // In place: t <- t (1 - tau) + o tau, the same products and sum as
-        // tau o + (1 - tau) t (f32 addition commutes).
-        t.axpy(1.0 - tau, *o, tau);
+elementwise_simd! {
+    // `t <- t (1 - tau) + o tau`, element by element as dfdx's `axpy` computes it.
+    fn polyak_slice(t: &mut [f32], o: &[f32], tau: f32) {
+        for (t, o) in t.iter_mut().zip(o) {
+            *t = *t * (1.0 - tau) + *o * tau;
+        }
     }
 }
 

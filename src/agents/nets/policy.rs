@@ -212,6 +212,20 @@ impl Actor {
         p
     }
 
+    /// Its networks, in the order their parameters take in [`Actor::params`].
+    pub fn nets(&self) -> Vec<&Mlp> {
+        let mut n = vec![&self.trunk, &self.mean];
+        n.extend(&self.log_std);
+        n
+    }
+
+    /// [`Actor::nets`], mutable.
+    pub fn nets_mut(&mut self) -> Vec<&mut Mlp> {
+        let mut n = vec![&mut self.trunk, &mut self.mean];
+        n.extend(&mut self.log_std);
+        n
+    }
+
     /// The parameters, mutable, in the order of [`Actor::params`].
     pub fn params_mut(&mut self) -> Vec<&mut Mat> {
         let mut p = self.trunk.params_mut();
@@ -303,8 +317,8 @@ mod tests {
                 *w = mat(&dev, vec![0.0; i * o], i, o);
                 *b = mat(&dev, vec![bias; o], 1, o);
             };
-            zero(&mut actor.mean.layers[0], 0.0);
-            zero(&mut actor.log_std.as_mut().unwrap().layers[0], b);
+            zero(&mut actor.mean.layers_mut()[0], 0.0);
+            zero(&mut actor.log_std.as_mut().unwrap().layers_mut()[0], b);
             let obs = mat(&dev, vec![0.3, -0.7], 1, 2);
             let kappa = mat(&dev, vec![0.0], 1, 1);
             let (_, log_pi) = actor.sample::<Frozen>(obs, &kappa, &bounds);
