@@ -51,7 +51,6 @@ mod fixture_support;
 
 use dfdx::prelude::*;
 use fixture_support::{fixtures_dir, read_json};
-use opac::agents::nets::copy_values;
 use opac::agents::nets::policy::{Bounds, Frozen};
 use opac::agents::replay::{Batch, ReplayBuffer};
 use opac::agents::tensor::{device, mat};
@@ -261,13 +260,12 @@ fn glorot(engine: &mut Engine, seed: u64) {
         } else {
             vec![0.0; i * o]
         };
-        copy_values(p, &mat(&device(), values.clone(), i, o));
+        p.copy_from(&values);
         online.insert(name, values);
     }
     for (name, p) in engine.named_params_mut() {
         if let Some(values) = online.get(&name.replace("_target", "")) {
-            let (i, o) = *p.shape();
-            copy_values(p, &mat(&device(), values.clone(), i, o));
+            p.copy_from(values);
         }
     }
 }

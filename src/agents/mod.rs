@@ -6,7 +6,7 @@
 //! - [`spec`]: the checked [`Spec`] and Table 4's presets (no dfdx).
 //! - [`replay`]: the buffer, terminations and time-outs kept apart (no dfdx).
 //! - [`tensor`]: the run-time shaped matrix types on dfdx's CPU device.
-//! - [`kernels`]: the fused dense layer and the critic ensemble's layers as tape ops, and the
+//! - [`kernels`]: the fused dense layer and the critic ensemble as dfdx tape ops, and the
 //!   vectorised element-wise passes.
 //! - [`nets`]: run-time sized MLPs; [`nets::policy`]: the squashed-Gaussian and
 //!   deterministic actors; [`nets::adam`]: the optimiser.

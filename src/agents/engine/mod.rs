@@ -594,11 +594,12 @@ impl Engine {
         let mut q = Some(q);
         for i in 0..m {
             // The last column takes q itself, whose tape holds the ensemble's graph.
-            let q_i = match i + 1 < m {
-                true => q.as_ref().expect("taken last").retaped(),
-                false => q.take().expect("taken last"),
-            }
-            .slice((.., i..i + 1));
+            let q_all = if i + 1 < m {
+                q.as_ref().expect("taken last").retaped()
+            } else {
+                q.take().expect("taken last")
+            };
+            let q_i = q_all.slice((.., i..i + 1));
             let loss = (q_i - y_t.clone()).square().mean();
             let lv: f32 = loss.array();
             if !lv.is_finite() {

@@ -1,5 +1,5 @@
 //! An ensemble of same-shaped MLPs on one input, the M critics (or the W target
-//! networks), as dfdx tape ops.
+//! networks), as one dfdx tape op.
 //!
 //! The members' first layers read the same input, so they are one product against the
 //! members' weights side by side; each member's later layers run member by member, one

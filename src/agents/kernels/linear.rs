@@ -15,9 +15,10 @@
 //! run time by CPU detection. Gradients nobody reads are skipped: `dW` and `db` when the
 //! parameters are frozen (the actor's pass through a critic), `dX` when the caller says
 //! the input needs none (a network's own input). dfdx 0.13 lends no slice of a tensor's
-//! data, so `X` and `W` are copied out once per op into pooled buffers, which the
-//! backward pass keeps where it needs them; the element-wise passes (bias and ReLU, the
-//! mask, the bias gradient) run at the widest vector width the CPU has.
+//! data, so `X` is copied out once per op into a pooled buffer, and so are `W` and `b`
+//! unless their owner passes their values ([`linear_with_values`]); the backward pass
+//! keeps what it needs of them. The element-wise passes (bias and ReLU, the mask, the
+//! bias gradient) run at the widest vector width the CPU has.
 //!
 //! [`with_kernels`] selects what computes the products on this thread: [`Kernels::Fast`]
 //! (the default), [`Kernels::Gemm015`] (the fused op on dfdx's own `gemm` with dfdx's

@@ -58,7 +58,7 @@ impl Adam {
     }
 
     /// Starts a step: `t <- t + 1`; returns the bias corrections
-    /// `(1 - b1^t, 1 - b2^t)` for [`Adam::step_param`].
+    /// `(1 - b1^t, 1 - b2^t)` for [`Adam::step_slice`].
     pub fn begin_step(&mut self) -> (f32, f32) {
         self.t += 1;
         let t = self.t as i32;
@@ -75,18 +75,6 @@ impl Adam {
         adam_elementwise(hyper, bc, p, g, m, v);
     }
 
-    /// [`Adam::step_slice`] on a tensor: its data is copied out, updated and copied
-    /// back through a buffer reused across calls.
-    pub fn step_param(&mut self, j: usize, bc: (f32, f32), p: &mut Mat, g: &[f32]) {
-        SCRATCH.with(|s| {
-            let mut buf = s.borrow_mut();
-            buf.resize(g.len(), 0.0);
-            p.copy_into(&mut buf);
-            self.step_slice(j, bc, &mut buf, g);
-            p.copy_from(&buf);
-        });
-    }
-
     /// One step on raw slices: `params[i] -= update(grads[i])`.
     pub fn step_slices(&mut self, params: &mut [&mut [f32]], grads: &[&[f32]]) {
         assert_eq!(params.len(), self.m.len());
@@ -94,16 +82,6 @@ impl Adam {
         let bc = self.begin_step();
         for (j, (p, g)) in params.iter_mut().zip(grads).enumerate() {
             self.step_slice(j, bc, p, g);
-        }
-    }
-
-    /// One step on tensors with their gradients (same order as at construction).
-    pub fn step(&mut self, params: &mut [&mut Mat], grads: &[Vec<f32>]) {
-        assert_eq!(params.len(), self.m.len());
-        assert_eq!(grads.len(), self.m.len());
-        let bc = self.begin_step();
-        for (j, (p, g)) in params.iter_mut().zip(grads).enumerate() {
-            self.step_param(j, bc, p, g);
         }
     }
 }
@@ -127,11 +105,6 @@ elementwise_simd! {
             *p -= lr * m_hat / (v_hat.sqrt() + eps);
         }
     }
-}
-
-thread_local! {
-    /// The buffer [`Adam::step_param`] updates parameters in.
-    static SCRATCH: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
 #[cfg(test)]

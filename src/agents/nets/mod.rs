@@ -286,20 +286,6 @@ elementwise_simd! {
     }
 }
 
-/// `dst`'s data becomes `src`'s (same shape), through a buffer reused across calls.
-pub fn copy_values(dst: &mut Mat, src: &Mat) {
-    assert_eq!(dst.shape(), src.shape());
-    thread_local! {
-        static BUF: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
-    }
-    BUF.with(|b| {
-        let mut b = b.borrow_mut();
-        b.resize(src.shape().0 * src.shape().1, 0.0);
-        src.copy_into(&mut b);
-        dst.copy_from(&b);
-    });
-}
-
 /// Whether every entry of every parameter is finite.
 pub fn all_finite(params: &[&Mat]) -> bool {
     params
