@@ -9,8 +9,8 @@
 //!
 //! dfdx 0.13 lends no slice of a tensor's data, so every read of a parameter tensor is
 //! a copy. An [`Mlp`] therefore keeps its parameters' values a second time, as shared
-//! vectors ([`Mlp::param_values`]) that the critic ensemble reads without copying and
-//! that Adam, Polyak and TADD's snapshots update in place before writing the tensors
+//! vectors ([`Mlp::param_values`]) that the critic ensemble and the fused dense layer
+//! read without copying and that Adam, Polyak and TADD's snapshots update in place before writing the tensors
 //! ([`Mlp::step_params`], [`Mlp::polyak_from`], [`Mlp::copy_values_from`]). The copy is
 //! known to equal the tensors because every other write goes through `&mut` access
 //! ([`Mlp::params_mut`], [`Mlp::layers_mut`]), which drops it; it is rebuilt from the
@@ -117,7 +117,9 @@ impl Mlp {
     }
 
     /// Polyak averaging from `online` (same sizes), `self <- tau online + (1 - tau)
-    /// self`, computed as dfdx's `axpy` computes it, `self (1 - tau) + online tau`.
+    /// self` (Algorithm 1 prints the weights the other way round; see the module doc of
+    /// [`crate::agents`]), computed as dfdx's `axpy` computes it, `self (1 - tau) +
+    /// online tau`.
     pub fn polyak_from(&mut self, online: &Mlp, tau: f32) {
         let source = online.param_values();
         let values = self.values_mut();
