@@ -16,25 +16,15 @@ CPU too, taskset -c 0), unless `--all-threads` leaves XLA its defaults.
 
 import json
 import os
-import subprocess
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from sb3_venv import ensure_venv  # noqa: E402
+
 VENV = "/tmp/opac-sbx-venv"
 PINS = ["sbx-rl==0.28.0", "jax==0.10.2", "jaxlib==0.10.2", "gymnasium[mujoco]==1.4.0", "mujoco==3.17.0"]
-
-
-def ensure_venv():
-    if os.environ.get("OPAC_SBX_INSIDE") == "1":
-        return
-    python = os.path.join(VENV, "bin", "python")
-    if not os.path.exists(python):
-        subprocess.check_call([sys.executable, "-m", "venv", VENV])
-    subprocess.check_call([python, "-m", "pip", "install", "-q"] + PINS)
-    env = dict(os.environ, OPAC_SBX_INSIDE="1")
-    if "--all-threads" not in sys.argv:
-        env["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-    sys.exit(subprocess.call([python, os.path.abspath(__file__)] + sys.argv[1:], env=env))
+ONE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}
 
 
 def main():
@@ -87,5 +77,5 @@ def main():
 
 
 if __name__ == "__main__":
-    ensure_venv()
+    ensure_venv(__file__, VENV, PINS, None if "--all-threads" in sys.argv else ONE_THREAD)
     main()
