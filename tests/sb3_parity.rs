@@ -60,6 +60,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde_json::Value;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Family-wise level of each test's Holm correction.
 const LEVEL: f64 = 0.01;
@@ -439,10 +440,41 @@ impl Row {
 }
 
 /// Our `K` runs of `algo` on `data` with `change`, against SB3's, statistic by statistic.
+/// The runs are independent (seed `k` alone decides each), so they share out over the
+/// machine's cores, one run per core with single-threaded products (two such runs keep
+/// more of their speed than one run on two threads); the statistics stay in seed order.
 fn compare(stats: &Value, algo: Algo, data: &Dataset, change: Change) -> Vec<Row> {
-    let ours: Vec<Stats> = (0..K)
-        .map(|k| run_ours(algo, data, k, UPDATES, change, None).0)
-        .collect();
+    let next = AtomicU64::new(0);
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get().min(K as usize));
+    let mut ours: Vec<(u64, Stats)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                scope.spawn(|| {
+                    let one_thread = rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .build()
+                        .expect("a one-thread pool");
+                    one_thread.install(|| {
+                        let mut done = Vec::new();
+                        loop {
+                            let k = next.fetch_add(1, Ordering::Relaxed);
+                            if k >= K {
+                                return done;
+                            }
+                            done.push((k, run_ours(algo, data, k, UPDATES, change, None).0));
+                        }
+                    })
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a parity run panicked"))
+            .collect()
+    });
+    ours.sort_by_key(|(k, _)| *k);
+    let ours: Vec<Stats> = ours.into_iter().map(|(_, s)| s).collect();
+    assert_eq!(ours.len(), K as usize);
     let sb3 = sb3_runs(stats, algo, data.task);
     algo.stats()
         .iter()
