@@ -40,33 +40,8 @@ run: setup
 	  $(CARGO) run --release --quiet -- render --run $(RUN) || echo "make run: no policy.gif (the message above says why)"; \
 	fi
 
-# Every test runs once, with the default features (the whole crate). The layers alone
-# (no features: targets, theory, tabular, plots; `deep`, `mujoco` and `render` alone; see
-# the README's "Layout") are linted with all their targets and run their own unit tests, where
-# the code that differs by feature lives; running the integration tests again per layer
-# would run the same code a second time, at minutes a layer.
-# The last line says what was skipped and why (checks that cannot run here, such as the
-# real-Slurm test or the full-disk mount, and the #[ignore]d tests): scripts/skip-line.sh.
-SKIP_LOG := $(CURDIR)/target/make-test-skipped.txt
-TEST_OUTPUT := $(CURDIR)/target/make-test-output.txt
-test: export OPAC_SKIP_LOG = $(SKIP_LOG)
-test: SHELL := /bin/bash
-test: .SHELLFLAGS := -o pipefail -c
+# The sequence, and the two checks that build beside it in target folders of their
+# own, are scripts/make-test.sh's.
 test: setup
-	@mkdir -p target && : > $(SKIP_LOG)
-	$(CARGO) fmt --check
-	$(CARGO) clippy --all-targets -- -D warnings
-	$(CARGO) clippy --all-targets --no-default-features -- -D warnings
-	$(CARGO) clippy --all-targets --no-default-features --features deep -- -D warnings
-	$(CARGO) clippy --all-targets --no-default-features --features mujoco -- -D warnings
-	$(CARGO) clippy --all-targets --no-default-features --features render -- -D warnings
-	$(CARGO) test 2>&1 | tee $(TEST_OUTPUT)
-	$(CARGO) test --no-default-features --lib
-	$(CARGO) test --no-default-features --features deep --lib
-	$(CARGO) test --no-default-features --features mujoco --lib
-	$(CARGO) test --no-default-features --features render --lib
-	CARGO=$(CARGO) scripts/docs-check.sh
-	CARGO=$(CARGO) scripts/package-check.sh
-	CARGO=$(CARGO) scripts/dependent-check.sh
-	scripts/slurm-test.sh
-	@scripts/skip-line.sh $(SKIP_LOG) $(TEST_OUTPUT)
+	@CARGO=$(CARGO) OPAC_SKIP_LOG=$(CURDIR)/target/make-test-skipped.txt \
+	  OPAC_TEST_OUTPUT=$(CURDIR)/target/make-test-output.txt scripts/make-test.sh

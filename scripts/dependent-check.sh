@@ -13,9 +13,13 @@ cargo=${CARGO:-cargo}
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
 
+# A target folder of its own: nothing of the repository's builds is shared (another
+# package source, another profile), and `make test` runs this beside them.
+target=$root/target/dependent
+
 version=$(sed -n 's/^version = "\(.*\)"/\1/p' "$root/Cargo.toml" | head -1)
-(cd "$root" && "$cargo" package --no-verify --allow-dirty --quiet)
-tar -xzf "$root/target/package/opac-$version.crate" -C "$scratch"
+(cd "$root" && "$cargo" package --no-verify --allow-dirty --quiet --target-dir "$target")
+tar -xzf "$target/package/opac-$version.crate" -C "$scratch"
 
 mkdir -p "$scratch/user/tests"
 cat > "$scratch/user/Cargo.toml" <<TOML
@@ -29,6 +33,10 @@ publish = false
 opac = { path = "$scratch/opac-$version" }
 
 [workspace]
+
+# What is checked is that it builds, links and runs; debug info would only slow it.
+[profile.dev]
+debug = false
 TOML
 # The dependency's versions as this repository resolved them.
 cp "$root/Cargo.lock" "$scratch/user/Cargo.lock"
@@ -84,4 +92,4 @@ RS
 echo "dependent-check: a scratch crate in $scratch/user depends on the packed opac $version"
 cd "$scratch/user"
 MUJOCO_DYNAMIC_LINK_DIR="$root/vendor/mujoco/lib" OPAC_ASSETS_DIR="$root/vendor/gymnasium/assets" \
-    CARGO_TARGET_DIR="$root/target" "$cargo" test --quiet
+    CARGO_TARGET_DIR="$target" "$cargo" test --quiet

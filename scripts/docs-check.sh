@@ -7,18 +7,27 @@
 # its DOCS_RS and MUJOCO_DYNAMIC_LINK_DIR would otherwise make the next ordinary build
 # re-run mujoco-rs's build script.
 #
-#   scripts/docs-check.sh
+#   scripts/docs-check.sh [feature-sets|docs-rs]   (both when no part is named)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo=${CARGO:-cargo}
+part=${1:-all}
+case $part in
+    all | feature-sets | docs-rs) ;;
+    *)
+        echo "docs-check: no part '$part' (feature-sets or docs-rs)" >&2
+        exit 2
+        ;;
+esac
 
-for features in "" "--no-default-features" "--no-default-features --features deep" \
+[ "$part" = docs-rs ] || for features in "" "--no-default-features" "--no-default-features --features deep" \
     "--no-default-features --features mujoco" "--no-default-features --features render"; do
     echo "docs-check: cargo doc --no-deps ${features:-(default features)}"
     # shellcheck disable=SC2086
     RUSTDOCFLAGS="-D warnings" "$cargo" doc --no-deps --quiet $features
 done
 
+[ "$part" = feature-sets ] && exit 0
 no_mujoco=$(mktemp -d)
 trap 'rm -rf "$no_mujoco"' EXIT
 echo "docs-check: as docs.rs builds it (DOCS_RS=1, --all-features, --cfg docsrs, no MuJoCo)"

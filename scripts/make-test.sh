@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# `make test` after `make setup`: formatting, lints (each feature set), the whole test
+# suite, each layer's unit tests alone, the docs (scripts/docs-check.sh), the package
+# (scripts/package-check.sh), a crate that depends on this one
+# (scripts/dependent-check.sh), and the real-Slurm sweep test (scripts/slurm-test.sh).
+# The last line says what was skipped and why (scripts/skip-line.sh).
+#
+# The docs.rs-style build and the dependent crate build in target folders of their own,
+# so they run beside the rest at a lower priority, on the core that the main sequence
+# leaves idle (rustc's single-threaded front end, link steps, test binaries that use one
+# core); their output is kept in target/make-test-beside/ and shown when they end.
+#
+#   scripts/make-test.sh      (CARGO, OPAC_SKIP_LOG and OPAC_TEST_OUTPUT from the Makefile)
+set -euo pipefail -m
+cd "$(dirname "$0")/.."
+cargo=${CARGO:-cargo}
+export CARGO=$cargo
+skip_log=${OPAC_SKIP_LOG:-$PWD/target/make-test-skipped.txt}
+test_output=${OPAC_TEST_OUTPUT:-$PWD/target/make-test-output.txt}
+export OPAC_SKIP_LOG=$skip_log
+beside=target/make-test-beside
+mkdir -p target "$beside"
+: > "$skip_log"
+
+# Each check beside the main sequence is a process group of its own (set -m), so that an
+# interrupted or failed `make test` stops it too.
+names=()
+pids=()
+start_beside() {
+    local name=$1
+    shift
+    rm -f "$beside/$name.rc"
+    (
+        set +e
+        nice -n 10 "$@" > "$beside/$name.log" 2>&1
+        echo $? > "$beside/$name.rc"
+    ) &
+    names+=("$name")
+    pids+=($!)
+}
+stop_beside() {
+    for pid in "${pids[@]}"; do
+        kill -- "-$pid" 2> /dev/null || true
+    done
+}
+trap stop_beside EXIT
+finish_beside() {
+    local failed=0 i
+    for i in "${!pids[@]}"; do
+        wait "${pids[$i]}" || true
+        local name=${names[$i]} rc
+        rc=$(cat "$beside/$name.rc" 2> /dev/null || echo "no exit status")
+        echo "== beside: $name (exit $rc; $beside/$name.log)"
+        cat "$beside/$name.log"
+        [ "$rc" = 0 ] || failed=1
+    done
+    pids=()
+    return $failed
+}
+
+run() {
+    echo "+ $*"
+    "$@"
+}
+
+run "$cargo" fmt --check
+start_beside docs-rs scripts/docs-check.sh docs-rs
+start_beside dependent scripts/dependent-check.sh
+run "$cargo" clippy --all-targets -- -D warnings
+for features in "" "--features deep" "--features mujoco" "--features render"; do
+    # shellcheck disable=SC2086
+    run "$cargo" clippy --all-targets --no-default-features $features -- -D warnings
+done
+echo "+ $cargo test"
+"$cargo" test 2>&1 | tee "$test_output"
+# Every test runs once, with the default features (the whole crate). The layers alone
+# (no features: targets, theory, tabular, plots; `deep`, `mujoco` and `render` alone; see
+# the README's "Layout") run their own unit tests, where the code that differs by
+# feature lives; running the integration tests again per layer would run the same code
+# a second time, at minutes a layer.
+for features in "" "--features deep" "--features mujoco" "--features render"; do
+    # shellcheck disable=SC2086
+    run "$cargo" test --no-default-features $features --lib
+done
+run scripts/docs-check.sh feature-sets
+run scripts/package-check.sh
+finish_beside
+run scripts/slurm-test.sh
+scripts/skip-line.sh "$skip_log" "$test_output"
