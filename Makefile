@@ -20,23 +20,30 @@ setup:
 # OPAC (Table 4) on InvertedPendulum-v5, with two changes for a ~15-minute budget on two
 # vCPUs: 256-unit layers (a quarter of the 512-unit layers' cost) and 5,000 random steps.
 # Leaves $(RUN)/{config.json,eval.csv,train.csv,curve.png,checkpoint/} and policy.gif, the
-# trained policy's first evaluation episode (opac render). An earlier run there
-# is never overwritten: a finished one is left as it is (with a note on how to redo it), an
-# interrupted one is resumed from its checkpoint. `make run RUN=runs/other` writes beside it.
+# trained policy's first evaluation episode (opac render). `opac status` says where an
+# earlier run there stands: a finished one is left as it is (with a note on how to redo
+# it), an interrupted one is resumed from its checkpoint, one stopped before its first
+# checkpoint starts again. `make run RUN=runs/other` writes beside it.
 RUN ?= runs/opac-invpend
 TRAIN_FLAGS = --env InvertedPendulum-v5 --algo opac --steps 25000 --random-steps 5000 --hidden 256,256 --eval-every 2500 --eval-episodes 10 --seed 0
 
 run: setup
-	@if grep -qs '"state":"finished"' $(RUN)/status.json; then \
+	@status=$$($(CARGO) run --release --quiet -- status --run $(RUN)) || exit 2; \
+	case "$$status" in \
+	finished*) \
 	  echo "make run: $(RUN) already holds a finished run (see $(RUN)/curve.png and eval.csv)."; \
-	  echo "To redo it, remove it first (rm -r $(RUN)), or write beside it: make run RUN=runs/opac-invpend-2"; \
-	elif [ -f $(RUN)/checkpoint/meta.json ]; then \
+	  echo "To redo it, remove it first (rm -r $(RUN)), or write beside it: make run RUN=runs/opac-invpend-2";; \
+	resumable*) \
 	  echo "make run: resuming the interrupted run in $(RUN)"; \
-	  $(CARGO) run --release -- train --resume $(RUN); \
-	else \
-	  $(CARGO) run --release -- train $(TRAIN_FLAGS) --out $(RUN); \
-	fi
-	@if [ ! -f $(RUN)/policy.gif ] && grep -qs '"state":"finished"' $(RUN)/status.json; then \
+	  $(CARGO) run --release -- train --resume $(RUN);; \
+	unstarted*) \
+	  $(CARGO) run --release -- train $(TRAIN_FLAGS) --out $(RUN) --force;; \
+	absent*) \
+	  $(CARGO) run --release -- train $(TRAIN_FLAGS) --out $(RUN);; \
+	*) \
+	  echo "make run: $(RUN) is $$status; choose another folder: make run RUN=runs/other" >&2; exit 2;; \
+	esac
+	@if [ ! -f $(RUN)/policy.gif ] && $(CARGO) run --release --quiet -- status --run $(RUN) | grep -q '^finished'; then \
 	  $(CARGO) run --release --quiet -- render --run $(RUN) || echo "make run: no policy.gif (the message above says why)"; \
 	fi
 

@@ -6,8 +6,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use opac::agents::replay::ReplayBuffer;
-use opac::agents::spec::{Algo, Spec};
 use opac::agents::Engine;
+use opac::config::spec::{Algo, Spec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

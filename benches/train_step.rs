@@ -10,9 +10,9 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use dfdx::prelude::*;
 use opac::agents::kernels::linear::{gemm, Kernels, View};
 use opac::agents::measure::bench::random_replay;
-use opac::agents::spec::{Algo, Spec};
 use opac::agents::tensor::{device, mat};
 use opac::agents::Engine;
+use opac::config::spec::{Algo, Spec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

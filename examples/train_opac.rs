@@ -9,8 +9,8 @@
 
 use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::collect::{evaluate, Behaviour, Collector};
-use opac::agents::spec::{Algo, Spec};
 use opac::agents::Engine;
+use opac::config::spec::{Algo, Spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

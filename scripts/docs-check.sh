@@ -20,7 +20,8 @@ case $part in
         ;;
 esac
 
-[ "$part" = docs-rs ] || for features in "" "--no-default-features" "--no-default-features --features deep" \
+[ "$part" = docs-rs ] || for features in "" "--no-default-features" "--no-default-features --features experiments" \
+    "--no-default-features --features deep" \
     "--no-default-features --features mujoco" "--no-default-features --features render"; do
     echo "docs-check: cargo doc --no-deps ${features:-(default features)}"
     # shellcheck disable=SC2086

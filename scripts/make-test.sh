@@ -67,21 +67,32 @@ run "$cargo" fmt --check
 start_beside docs-rs scripts/docs-check.sh docs-rs
 start_beside dependent scripts/dependent-check.sh
 run "$cargo" clippy --all-targets -- -D warnings
-for features in "" "--features deep" "--features mujoco" "--features render"; do
+for features in "" "--features experiments" "--features deep" "--features mujoco" \
+    "--features render"; do
     # shellcheck disable=SC2086
     run "$cargo" clippy --all-targets --no-default-features $features -- -D warnings
 done
 echo "+ $cargo test"
 "$cargo" test 2>&1 | tee "$test_output"
 # Every test runs once, with the default features (the whole crate). The layers alone
-# (no features: targets, theory, tabular, plots; `deep`, `mujoco` and `render` alone; see
-# the README's "Layout") run their own unit tests, where the code that differs by
-# feature lives; running the integration tests again per layer would run the same code
-# a second time, at minutes a layer.
-for features in "" "--features deep" "--features mujoco" "--features render"; do
+# (no features: targets, theory, tabular, plots; `experiments`, `deep`, `mujoco` and
+# `render` alone; see the README's "Layout") run their own unit tests, where the code
+# that differs by feature lives; running the integration tests again per layer would
+# run the same code a second time, at minutes a layer.
+for features in "" "--features experiments" "--features deep" "--features mujoco" \
+    "--features render"; do
     # shellcheck disable=SC2086
     run "$cargo" test --no-default-features $features --lib
 done
+# Planning, statistics and reports build without the deep engine.
+echo "+ $cargo tree --no-default-features --features experiments -e normal (no dfdx, gemm or rayon)"
+deep_deps=$("$cargo" tree --no-default-features --features experiments -e normal --prefix none |
+    grep -E '^(dfdx|gemm|rayon)' || true)
+if [ -n "$deep_deps" ]; then
+    echo "the experiments feature pulls in the deep engine's dependencies:" >&2
+    echo "$deep_deps" >&2
+    exit 1
+fi
 run scripts/docs-check.sh feature-sets
 run scripts/package-check.sh
 finish_beside

@@ -12,15 +12,19 @@
 //!   - [`plot`]: the figures; [`alloc_count`]: a counting global allocator;
 //!     [`atomic_file`]: files written whole or not at all;
 //!     [`resources`]: memory estimates checked before allocating; [`progress`]: the
-//!     hook long loops report their progress through.
+//!     hook long loops report their progress through; [`tensorboard`]: TensorBoard
+//!     event files of scalars.
+//! - feature `deep` or `experiments`:
+//!   - [`config`]: what a run is, the engine's hyper-parameters with the paper's presets
+//!     and the run around them;
+//!   - [`run_folder`]: the files a run leaves, written by the trainer and read by
+//!     everything else.
+//! - feature `experiments`: [`experiments`], sweeps (local and Slurm), statistics and
+//!   reports, without the deep engine.
 //! - feature `deep` or `mujoco`: [`envs`], Gymnasium-shaped environments (the toy task;
 //!   with `mujoco`, the six MuJoCo v5 tasks).
-//! - feature `deep`:
-//!   - [`agents`]: the deep engine (OPAC, SAC, TD3, TADD and the ablations), its training
-//!     loop and measurements;
-//!   - [`run_folder`]: the files a run leaves, written by the trainer and read by
-//!     everything else;
-//!   - [`experiments`]: sweeps, Slurm, reports and statistics.
+//! - feature `deep`: [`agents`], the deep engine (OPAC, SAC, TD3, TADD and the
+//!   ablations), its training loop and measurements.
 //! - feature `render` (implies `mujoco`): [`render`], headless pictures of the MuJoCo
 //!   tasks as Gymnasium draws them, PNG frames and GIFs (with `deep`, of a run's policy).
 //! - feature `cli` (default): [`cli`], the `opac` command line, a thin layer over the
@@ -40,9 +44,11 @@ pub mod alloc_count;
 pub mod atomic_file;
 #[cfg(feature = "cli")]
 pub mod cli;
+#[cfg(any(feature = "deep", feature = "experiments"))]
+pub mod config;
 #[cfg(any(feature = "deep", feature = "mujoco"))]
 pub mod envs;
-#[cfg(feature = "deep")]
+#[cfg(feature = "experiments")]
 pub mod experiments;
 pub mod montecarlo;
 pub mod plot;
@@ -50,8 +56,9 @@ pub mod progress;
 #[cfg(feature = "render")]
 pub mod render;
 pub mod resources;
-#[cfg(feature = "deep")]
+#[cfg(any(feature = "deep", feature = "experiments"))]
 pub mod run_folder;
 pub mod tabular;
 pub mod targets;
+pub mod tensorboard;
 pub mod theory;

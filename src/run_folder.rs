@@ -15,10 +15,10 @@
 //! - `checkpoint/`, complete once its `meta.json` exists (see
 //!   [`crate::agents::run::checkpoint`]);
 //! - `curve.png`, drawn from `eval.csv`;
+//! - `tb/` (with `--tensorboard`): TensorBoard event files of the same quantities;
 //! - `train.lock` while a trainer writes the folder (see [`FolderLock`]).
 
-use crate::agents::run::collect::EvalStats;
-use crate::agents::spec::Spec;
+use crate::config::{BiasConfig, EvalStats, RunConfig, Spec};
 use serde::{Deserialize, Serialize};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -37,6 +37,9 @@ pub const BIAS: &str = "bias.csv";
 pub const CURVE: &str = "curve.png";
 /// The checkpoint's folder.
 pub const CHECKPOINT: &str = "checkpoint";
+/// `tb/`: TensorBoard event files, with `opac train --tensorboard`
+/// ([`crate::agents::run::observe::TensorBoard`]).
+pub const TENSORBOARD: &str = "tb";
 /// Written last, atomically, by every checkpoint: a checkpoint exists when it does.
 pub const CHECKPOINT_META: &str = "meta.json";
 
@@ -199,83 +202,6 @@ fn read_optional(path: &Path) -> Result<Option<String>, RunFolderError> {
     }
 }
 
-/// Paper's values for Figure 2 (Sec. 7): 100 states, 50 episodes each.
-pub const DEFAULT_BIAS_STATES: usize = 100;
-/// Rollouts per measured state (Sec. 7).
-pub const DEFAULT_BIAS_EPISODES: usize = 50;
-/// Most steps per rollout (gamma^1000 < 5e-5, see [`crate::agents::measure::q_bias`]).
-pub const DEFAULT_BIAS_HORIZON: usize = 1000;
-
-/// Figure 2's bias measurement, as `config.json` stores it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct BiasConfig {
-    /// Measure every this many environment steps.
-    pub every: usize,
-    /// K: states drawn from the replay buffer (uniformly, with replacement) per measurement.
-    pub states: usize,
-    /// E: rollouts per state.
-    pub episodes: usize,
-    /// Most steps per rollout, the stored action's step included.
-    pub horizon: usize,
-}
-
-impl BiasConfig {
-    /// Every `every` steps, with the paper's states and episodes and a 1000-step horizon.
-    pub fn new(every: usize) -> BiasConfig {
-        BiasConfig {
-            every,
-            states: DEFAULT_BIAS_STATES,
-            episodes: DEFAULT_BIAS_EPISODES,
-            horizon: DEFAULT_BIAS_HORIZON,
-        }
-    }
-
-    /// The first setting that is 0, by field name (`every`, `states`, `episodes`,
-    /// `horizon`).
-    pub fn zero_field(&self) -> Option<&'static str> {
-        [
-            ("every", self.every),
-            ("states", self.states),
-            ("episodes", self.episodes),
-            ("horizon", self.horizon),
-        ]
-        .into_iter()
-        .find(|(_, v)| *v == 0)
-        .map(|(what, _)| what)
-    }
-}
-
-/// Everything a run needs, as `config.json` stores it (read by [`RunConfig::read`]).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RunConfig {
-    /// The task, by Gymnasium id.
-    pub env: String,
-    /// The seed every generator of the run derives from.
-    pub seed: u64,
-    /// Environment steps to train for.
-    pub steps: usize,
-    /// Evaluate every this many steps (and at the last).
-    pub eval_every: usize,
-    /// Episodes per evaluation.
-    pub eval_episodes: usize,
-    /// Checkpoint every this many steps (and at the last).
-    pub checkpoint_every: usize,
-    /// A `train.csv` row every this many steps.
-    pub log_every: usize,
-    /// Threads of the products.
-    pub threads: usize,
-    /// Keep each transition's physics state in the replay buffer.
-    pub store_states: bool,
-    /// The engine's hyper-parameters.
-    #[serde(flatten)]
-    pub spec: Spec,
-    /// The version of the crate that made the run.
-    pub crate_version: String,
-    /// Figure 2's bias measurement (`bias.csv`), when asked for.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub bias: Option<BiasConfig>,
-}
-
 /// `config.json`'s settings beside the [`Spec`]. [`RunConfig::read`] reads them and the
 /// spec in two passes over the text, each skipping the keys it does not know, where one
 /// reader with the spec flattened in would first copy every key's value it does not
@@ -310,37 +236,6 @@ fn json_object<'t>(path: &Path, text: &'t str) -> Result<&'t str, RunFolderError
 }
 
 impl RunConfig {
-    /// `steps` of `spec` on `env` from `seed`, evaluating 50 episodes every 5,000 steps,
-    /// checkpointing every 10,000, logging every 1,000, on one thread.
-    pub fn new(env: &str, spec: Spec, seed: u64, steps: usize) -> RunConfig {
-        RunConfig {
-            env: env.to_string(),
-            seed,
-            steps,
-            eval_every: 5_000,
-            eval_episodes: 50,
-            checkpoint_every: 10_000,
-            log_every: 1_000,
-            threads: 1,
-            store_states: false,
-            spec,
-            crate_version: env!("CARGO_PKG_VERSION").to_string(),
-            bias: None,
-        }
-    }
-
-    /// The run-level counts that must be at least 1, by field name.
-    pub fn counts(&self) -> [(&'static str, usize); 6] {
-        [
-            ("steps", self.steps),
-            ("eval_every", self.eval_every),
-            ("eval_episodes", self.eval_episodes),
-            ("checkpoint_every", self.checkpoint_every),
-            ("log_every", self.log_every),
-            ("threads", self.threads),
-        ]
-    }
-
     /// Reads `dir/config.json`.
     pub fn read(dir: &Path) -> Result<RunConfig, RunFolderError> {
         let path = dir.join(CONFIG);
@@ -379,7 +274,7 @@ pub struct RunIdentity {
     /// The task.
     pub env: Option<String>,
     /// The algorithm.
-    pub algo: Option<crate::agents::spec::Algo>,
+    pub algo: Option<crate::config::Algo>,
     /// The seed.
     pub seed: Option<u64>,
     /// The step budget.
@@ -835,9 +730,11 @@ pub fn remove_run(dir: &Path) -> Result<(), RunFolderError> {
             std::fs::remove_file(&p).map_err(|e| RunFolderError::io(&p, e))?;
         }
     }
-    let ck = dir.join(CHECKPOINT);
-    if ck.exists() {
-        std::fs::remove_dir_all(&ck).map_err(|e| RunFolderError::io(&ck, e))?;
+    for d in [CHECKPOINT, TENSORBOARD] {
+        let p = dir.join(d);
+        if p.exists() {
+            std::fs::remove_dir_all(&p).map_err(|e| RunFolderError::io(&p, e))?;
+        }
     }
     Ok(())
 }
@@ -982,7 +879,7 @@ mod tests {
     #[test]
     fn configs_are_objects_and_their_identity_is_the_one_the_trainer_reads() {
         let dir = scratch("config");
-        let mut cfg = RunConfig::new("A-v0", Spec::preset(crate::agents::spec::Algo::Sac), 3, 9);
+        let mut cfg = RunConfig::new("A-v0", Spec::preset(crate::config::spec::Algo::Sac), 3, 9);
         cfg.bias = Some(BiasConfig::new(4));
         cfg.write(&dir).unwrap();
         assert_eq!(RunConfig::read(&dir).unwrap(), cfg);

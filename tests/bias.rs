@@ -291,9 +291,9 @@ fn a_report_without_bias_measurements_has_no_figure_2() {
 fn a_rollout_from_a_stored_state_replays_its_transition() {
     use opac::agents::measure::q_bias::true_q;
     use opac::agents::run::trainer::{RunOptions, Trainer};
-    use opac::agents::spec::{Algo, Spec};
+    use opac::config::spec::{Algo, Spec};
+    use opac::config::RunConfig;
     use opac::envs::PhysState;
-    use opac::run_folder::RunConfig;
     use rand::SeedableRng;
     for task in ["PointReach-v0", "Hopper-v5"] {
         let out = tmp(&format!("replay-{task}"));

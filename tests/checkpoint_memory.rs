@@ -6,9 +6,9 @@
 
 use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::checkpoint;
-use opac::agents::spec::{Algo, Spec};
 use opac::agents::Engine;
 use opac::alloc_count::{peak_live_bytes, reset_peak, Counting};
+use opac::config::spec::{Algo, Spec};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -141,7 +141,7 @@ fn the_log_std_and_alpha_loss_flags_reach_the_spec() {
         args.push(flag.into());
     }
     run_ok(&args);
-    let config = opac::run_folder::RunConfig::read(&out).unwrap();
+    let config = opac::config::RunConfig::read(&out).unwrap();
     assert_eq!(
         (config.spec.log_std_min, config.spec.log_std_max),
         (-20.0, 2.0)
@@ -304,10 +304,60 @@ fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
-/// Runs `base` to the end, and again stopped at `stop` then resumed; the logs must agree.
-fn stop_and_resume_is_exact(name: &str, base: Vec<String>, out_index: usize, stop: &str) {
+/// `opac status --run DIR`'s line.
+fn status_line(dir: &Path) -> String {
+    let o = run_ok(&["status", "--run", dir.to_str().unwrap()].map(String::from));
+    cli_support::stdout(&o).trim_end().to_string()
+}
+
+#[test]
+fn status_names_absent_foreign_and_unreadable_folders() {
+    let dir = tmp("status");
+    assert_eq!(status_line(&dir), "absent");
+    std::fs::create_dir_all(&dir).unwrap();
+    assert_eq!(status_line(&dir), "absent");
+    std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+    assert!(status_line(&dir).starts_with("foreign"));
+    std::fs::write(dir.join("status.json"), "{not json").unwrap();
+    let before = tree(&dir);
+    assert_refused(
+        &opac(&["status", "--run", dir.to_str().unwrap()], &[]),
+        "status.json",
+    );
+    assert_unchanged(&dir, &before);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Every scalar of a run's TensorBoard files, in the order written: (tag, step, value),
+/// the value left out for `charts/SPS`, which is a wall-clock rate.
+fn tensorboard_scalars(run: &Path) -> Vec<(String, i64, Option<f32>)> {
+    let tb = run.join(opac::run_folder::TENSORBOARD);
+    let files = opac::tensorboard::event_files(&tb).unwrap();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let events = opac::tensorboard::read_events(&files[0]).unwrap();
+    assert_eq!(
+        events.iter().filter(|e| e.file_version.is_some()).count(),
+        1,
+        "one version event"
+    );
+    events
+        .iter()
+        .flat_map(|e| {
+            e.scalars.iter().map(move |(tag, v)| {
+                let value = (tag != "charts/SPS").then_some(*v);
+                (tag.clone(), e.step, value)
+            })
+        })
+        .collect()
+}
+
+/// Runs `base` to the end, and again stopped at `stop` then resumed, both with
+/// `--tensorboard`; the logs and the TensorBoard scalars must agree.
+fn stop_and_resume_is_exact(name: &str, mut base: Vec<String>, out_index: usize, stop: &str) {
     let full = tmp(&format!("{name}-full"));
     let cut = tmp(&format!("{name}-cut"));
+    base.push("--tensorboard".into());
+    let steps = base[base.iter().position(|a| a == "--steps").unwrap() + 1].clone();
     let mut a = base.clone();
     a[out_index] = full.display().to_string();
     run_ok(&a);
@@ -317,6 +367,11 @@ fn stop_and_resume_is_exact(name: &str, base: Vec<String>, out_index: usize, sto
     run_ok(&b);
     let status = std::fs::read_to_string(cut.join("status.json")).unwrap();
     assert!(status.contains("running"), "{status}");
+    assert!(
+        status_line(&cut).starts_with("resumable "),
+        "{}",
+        status_line(&cut)
+    );
     run_ok(&["train", "--resume", cut.to_str().unwrap(), "--quiet"].map(String::from));
     for f in ["eval.csv", "train.csv"] {
         let x = std::fs::read_to_string(full.join(f)).unwrap();
@@ -326,7 +381,17 @@ fn stop_and_resume_is_exact(name: &str, base: Vec<String>, out_index: usize, sto
     }
     let status = std::fs::read_to_string(cut.join("status.json")).unwrap();
     assert!(status.contains("finished"), "{status}");
+    assert_eq!(status_line(&cut), format!("finished {steps}"));
     assert!(cut.join("curve.png").exists());
+    let (x, y) = (tensorboard_scalars(&full), tensorboard_scalars(&cut));
+    assert_eq!(x, y, "{name}: the TensorBoard scalars differ after resume");
+    for tag in [
+        "charts/episodic_return",
+        "losses/qf_loss",
+        "eval/mean_return",
+    ] {
+        assert!(x.iter().any(|(t, _, _)| t == tag), "{tag} missing");
+    }
     std::fs::remove_dir_all(&full).unwrap();
     std::fs::remove_dir_all(&cut).unwrap();
 }

@@ -5,10 +5,10 @@
 use opac::agents::nets::Mlp;
 use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::trainer::{RunOptions, Trainer};
-use opac::agents::spec::{Algo, Spec};
 use opac::agents::tensor::{mat, Mat};
 use opac::agents::{AlphaLoss, Engine, EngineError};
-use opac::run_folder::RunConfig;
+use opac::config::spec::{Algo, Spec};
+use opac::config::RunConfig;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;

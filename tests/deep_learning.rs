@@ -13,8 +13,9 @@
 //! tests luck (`results/learning-budget/README.md`).
 
 use opac::agents::run::trainer::{RunOptions, Trainer};
-use opac::agents::spec::{Algo, Spec};
-use opac::run_folder::{read_eval, RunConfig};
+use opac::config::spec::{Algo, Spec};
+use opac::config::RunConfig;
+use opac::run_folder::read_eval;
 use std::path::PathBuf;
 
 /// Seeds of the toy-task runs: each algorithm must learn on each.

@@ -40,16 +40,16 @@
 
 mod common;
 
-use opac::agents::spec::{Algo, Spec};
 use opac::alloc_count::{peak_live_bytes, reset_peak, Counting};
+use opac::config::spec::{Algo, Spec};
+use opac::config::{BiasConfig, RunConfig};
 use opac::envs::files::{parse_actions, parse_state, EnvFileError};
 use opac::envs::{self, toy, EnvSpec, PhysState};
 use opac::experiments::plan::{Plan, Variant};
 use opac::experiments::sweep::{record_plan, Manifest, SweepError, MANIFEST};
 use opac::run_folder::{
-    append_rows, read_eval, read_log, start_log, truncate_log, BiasConfig, BiasRow, EvalRow,
-    LogRow, RunConfig, RunFolderError, RunIdentity, State, Status, Stretch, TrainRow, CONFIG,
-    STATUS,
+    append_rows, read_eval, read_log, start_log, truncate_log, BiasRow, EvalRow, LogRow,
+    RunFolderError, RunIdentity, State, Status, Stretch, TrainRow, CONFIG, STATUS,
 };
 use proptest::prelude::*;
 use proptest::test_runner::TestRunner;

@@ -1,7 +1,10 @@
-//! The crate's file-level import graph has no cycle: no file of `src/` names a path into
-//! a file that names a path back into it. An edge `A -> B` is any `crate::`, `super::` or
-//! `self::` path in `A` (test modules excluded) that resolves into `B`'s module, or a
-//! relative `use child::...` of a module file; the parent-child relation alone is no edge.
+//! The crate's import graph has no cycle, between files nor between the top-level
+//! modules that are its layers: no file of `src/` names a path into a file that names a
+//! path back into it, and no top-level module (`agents`, `run_folder`, `experiments`, ...)
+//! has a file that names a path into another whose files name a path back. An edge
+//! `A -> B` is any `crate::`, `super::` or `self::` path in `A` (test modules excluded)
+//! that resolves into `B`'s module, or a relative `use child::...` of a module file; the
+//! parent-child relation alone is no edge.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -221,11 +224,28 @@ fn cycles(edges: &BTreeMap<Module, BTreeSet<Module>>) -> Vec<Vec<Module>> {
     out
 }
 
-#[test]
-fn no_file_imports_a_file_that_imports_it_back() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let found = cycles(&graph(&root));
-    let names: Vec<String> = found
+/// The file graph seen from the crate root: an edge between two top-level modules
+/// wherever a file of one names a path into the other. The crate root itself, which
+/// declares every module, is left out.
+fn top_level(edges: &BTreeMap<Module, BTreeSet<Module>>) -> BTreeMap<Module, BTreeSet<Module>> {
+    let mut out: BTreeMap<Module, BTreeSet<Module>> = BTreeMap::new();
+    for (a, bs) in edges {
+        for b in bs {
+            if let (Some(ta), Some(tb)) = (a.first(), b.first()) {
+                if ta != tb {
+                    out.entry(vec![ta.clone()])
+                        .or_default()
+                        .insert(vec![tb.clone()]);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Each cycle as `a <-> b <-> ...`, the crate root as `lib`.
+fn describe(found: &[Vec<Module>]) -> Vec<String> {
+    found
         .iter()
         .map(|c| {
             c.iter()
@@ -239,8 +259,51 @@ fn no_file_imports_a_file_that_imports_it_back() {
                 .collect::<Vec<_>>()
                 .join(" <-> ")
         })
-        .collect();
+        .collect()
+}
+
+fn src() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+}
+
+#[test]
+fn no_file_imports_a_file_that_imports_it_back() {
+    let names = describe(&cycles(&graph(&src())));
     assert!(names.is_empty(), "import cycles: {names:#?}");
+}
+
+#[test]
+fn no_top_level_module_imports_one_that_imports_it_back() {
+    let names = describe(&cycles(&top_level(&graph(&src()))));
+    assert!(
+        names.is_empty(),
+        "cycles between top-level modules: {names:#?}"
+    );
+}
+
+#[test]
+fn the_checker_finds_a_cycle_between_top_level_modules_that_no_file_closes() {
+    // `a/x.rs` names `b`, `b/y.rs` names `a`'s own file: no file imports one that imports
+    // it back, but the two layers do.
+    let root = std::env::temp_dir().join(format!("opac-module-layers-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(root.join("a")).unwrap();
+    std::fs::create_dir_all(root.join("b")).unwrap();
+    std::fs::write(root.join("lib.rs"), "pub mod a;\npub mod b;\npub mod c;\n").unwrap();
+    std::fs::write(root.join("a/mod.rs"), "pub mod x;\npub struct A;\n").unwrap();
+    std::fs::write(root.join("a/x.rs"), "use crate::b::y::Y;\n").unwrap();
+    std::fs::write(root.join("b/mod.rs"), "pub mod y;\n").unwrap();
+    std::fs::write(root.join("b/y.rs"), "use crate::a::A;\npub struct Y;\n").unwrap();
+    std::fs::write(root.join("c.rs"), "use crate::a::A;\n").unwrap();
+    let files = graph(&root);
+    let layers = cycles(&top_level(&files));
+    let file_cycles = cycles(&files);
+    std::fs::remove_dir_all(&root).unwrap();
+    assert!(file_cycles.is_empty(), "{file_cycles:?}");
+    assert_eq!(describe(&layers).len(), 1, "{layers:?}");
+    let mut c = layers[0].clone();
+    c.sort();
+    assert_eq!(c, vec![vec!["a".to_string()], vec!["b".to_string()]]);
 }
 
 #[test]

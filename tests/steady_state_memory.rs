@@ -9,9 +9,9 @@
 
 use opac::agents::measure::bench::random_replay;
 use opac::agents::replay::Batch;
-use opac::agents::spec::{Algo, Spec};
 use opac::agents::Engine;
 use opac::alloc_count::{allocations, live_bytes, Counting};
+use opac::config::spec::{Algo, Spec};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

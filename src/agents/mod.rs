@@ -1,9 +1,9 @@
 //! Deep OPAC (Algorithm 1) with SAC, TD3, TADD and every ablation of Sec. 8.2, from one
 //! engine on dfdx 0.13 (CPU).
 //!
-//! The layers, bottom to top (each uses only those above it in this list):
+//! It runs the checked [`Spec`] of [`crate::config`] (Table 4's presets). The layers,
+//! bottom to top (each uses only those above it in this list):
 //!
-//! - [`spec`]: the checked [`Spec`] and Table 4's presets (no dfdx).
 //! - [`replay`]: the buffer, terminations and time-outs kept apart (no dfdx).
 //! - [`tensor`]: the run-time shaped matrix types on dfdx's CPU device.
 //! - [`kernels`]: the fused dense layer and the critic ensemble as dfdx tape ops, and the
@@ -63,8 +63,7 @@ pub mod measure;
 pub mod nets;
 pub mod replay;
 pub mod run;
-pub mod spec;
 pub mod tensor;
 
+pub use crate::config::{Algo, AlphaLoss, CheckedSpec, LogStdBound, Spec, SpecError};
 pub use engine::{Engine, EngineError, Metrics};
-pub use spec::{Algo, AlphaLoss, CheckedSpec, LogStdBound, Spec, SpecError};

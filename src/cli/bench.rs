@@ -2,8 +2,8 @@
 //! ceiling measured in the same process (see [`crate::agents::measure::bench`]).
 
 use crate::agents::measure::bench::{self, BenchConfig};
-use crate::agents::spec::Algo;
 use crate::cli::flags::with_flag;
+use crate::config::spec::Algo;
 use clap::Args;
 
 /// Flags of `opac bench`.

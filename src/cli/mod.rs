@@ -9,6 +9,7 @@ pub mod flags;
 pub mod progress;
 pub mod render;
 pub mod report;
+pub mod status;
 pub mod sweep;
 pub mod tabular;
 pub mod theory;
@@ -50,6 +51,8 @@ pub enum Command {
     Render(Box<render::RenderArgs>),
     /// Time the real training step of a preset on a task's shapes, part by part.
     Bench(bench::BenchArgs),
+    /// Say where the run in a folder stands: finished, resumable, unstarted, absent.
+    Status(status::StatusArgs),
 }
 
 /// Parses the arguments, runs the subcommand and returns the process exit code.
@@ -66,6 +69,7 @@ pub fn main() -> i32 {
         Command::Eval(args) => train::eval(args),
         Command::Render(args) => render::run(*args),
         Command::Bench(args) => bench::run(args),
+        Command::Status(args) => status::run(args),
     };
     match result {
         Ok(()) => 0,

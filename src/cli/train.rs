@@ -1,9 +1,10 @@
 //! `opac train` and `opac eval`.
 
+use crate::agents::run::observe::TensorBoard;
 use crate::agents::run::trainer::{check_config, evaluate_run, RunOptions, TrainError, Trainer};
-use crate::agents::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec};
 use crate::cli::flags::with_flag;
-use crate::run_folder::{BiasConfig, RunConfig};
+use crate::config::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec};
+use crate::config::{BiasConfig, RunConfig};
 use crate::targets::RuleKind;
 use anyhow::{bail, Context};
 use clap::Args;
@@ -19,7 +20,7 @@ pub struct TrainArgs {
     /// opac | sac | td3 | tadd.
     #[arg(long)]
     pub algo: Option<String>,
-    /// Number of critics M, 1 to 10 (`agents::spec::MAX_CRITICS`; Sec. 8.2).
+    /// Number of critics M, 1 to 10 (`config::MAX_CRITICS`; Sec. 8.2).
     #[arg(long)]
     pub critics: Option<usize>,
     /// min | mst | mean | tadd.
@@ -143,6 +144,10 @@ pub struct TrainArgs {
     /// Most steps per bias rollout; the task's time limit is ignored [default: 1000].
     #[arg(long, value_name = "H")]
     pub bias_horizon: Option<usize>,
+    /// Also write TensorBoard event files to the run folder's tb/ (CleanRL's tags). A
+    /// resumed run whose folder has tb/ goes on writing it without the flag.
+    #[arg(long)]
+    pub tensorboard: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -328,6 +333,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             out.clone(),
         )
     };
+    let tb_dir = dir.join(crate::run_folder::TENSORBOARD);
+    if args.tensorboard || tb_dir.is_dir() {
+        let tb = TensorBoard::open(&dir, trainer.step())
+            .with_context(|| format!("opening {}", tb_dir.display()))?;
+        trainer.observe(Box::new(tb));
+    }
     let last = trainer.run(&opts)?;
     if let Some(e) = last {
         println!(

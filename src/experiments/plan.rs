@@ -84,14 +84,14 @@ impl PlanError {
     }
 }
 
-pub use crate::agents::spec::Algo;
-use crate::agents::spec::MAX_CRITICS;
+pub use crate::config::spec::Algo;
+use crate::config::spec::MAX_CRITICS;
 
 /// The critic count and target rule the algorithm uses unless told otherwise, read from
 /// the engine's own preset (Table 4): OPAC three critics with `mst`, SAC and TD3 two with
 /// `min`, TADD three with its convex combination (A.5).
 fn preset_of(algo: Algo) -> (usize, RuleKind) {
-    let spec = crate::agents::spec::Spec::preset(algo);
+    let spec = crate::config::spec::Spec::preset(algo);
     (spec.critics, spec.target_rule)
 }
 
@@ -512,9 +512,9 @@ mod tests {
         // The engine's own bound, so that no planned run fails at its start.
         let largest = format!("opac-{MAX_CRITICS}");
         assert_eq!(Variant::parse(&largest).unwrap().critics, MAX_CRITICS);
-        let spec = crate::agents::spec::Spec {
+        let spec = crate::config::spec::Spec {
             critics: MAX_CRITICS,
-            ..crate::agents::spec::Spec::preset(Algo::Opac)
+            ..crate::config::spec::Spec::preset(Algo::Opac)
         };
         assert!(spec.check().is_ok());
         for label in [format!("opac-{}", MAX_CRITICS + 1), "opac-12".to_string()] {

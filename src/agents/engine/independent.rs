@@ -19,7 +19,7 @@
 use super::*;
 use crate::agents::measure::bench::random_replay;
 use crate::agents::replay::ReplayBuffer;
-use crate::agents::spec::Algo;
+use crate::config::spec::Algo;
 use statrs::distribution::{Continuous, ContinuousCDF, Normal};
 
 /// A copy of an [`Mlp`]'s parameters in f64, with its own forward pass.

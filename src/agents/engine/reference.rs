@@ -281,7 +281,7 @@ mod tests {
     use crate::agents::kernels::linear::{with_kernels, Kernels};
     use crate::agents::measure::bench::random_replay;
     use crate::agents::replay::ReplayBuffer;
-    use crate::agents::spec::Algo;
+    use crate::config::spec::Algo;
 
     /// Updates compared per preset: covers the delayed actor (D = 2) and TADD's
     /// snapshot rotation (K = 5) more than once.

@@ -42,10 +42,11 @@ use crate::agents::engine::Engine;
 use crate::agents::nets::policy::Frozen;
 use crate::agents::replay::ReplayBuffer;
 use crate::agents::run::collect::splitmix;
-use crate::agents::spec::PolicyKind;
 use crate::agents::tensor::mat;
+use crate::config::spec::PolicyKind;
+use crate::config::BiasConfig;
 use crate::envs::{Env, EnvError, PhysState};
-use crate::run_folder::{BiasConfig, BiasRow};
+use crate::run_folder::BiasRow;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -206,7 +207,7 @@ const ENV_BYTES: u64 = 2 << 20;
 /// once, the rows, and `episodes` environment instances.
 pub fn memory_estimate(
     cfg: &BiasConfig,
-    spec: &crate::agents::spec::Spec,
+    spec: &crate::config::spec::Spec,
     obs_dim: usize,
     act_dim: usize,
 ) -> u64 {
@@ -286,7 +287,7 @@ pub fn measure(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::agents::spec::{Algo, Spec};
+    use crate::config::spec::{Algo, Spec};
     use crate::envs::toy::PointReach;
     use approx::assert_abs_diff_eq;
 

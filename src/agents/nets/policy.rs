@@ -17,8 +17,8 @@
 //! deterministic (evaluation) action is the same expression of its mean.
 
 use crate::agents::nets::Mlp;
-use crate::agents::spec::LogStdBound;
 use crate::agents::tensor::{mat, Mat};
+use crate::config::spec::LogStdBound;
 use dfdx::prelude::*;
 use rand_chacha::ChaCha8Rng;
 

@@ -7,6 +7,7 @@
 
 use crate::agents::engine::Engine;
 use crate::agents::replay::ReplayBuffer;
+use crate::config::EvalStats;
 use crate::envs::{Env, EnvError, PhysState};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -53,6 +54,19 @@ pub struct Collected {
     /// When the behaviour action was ready (the rest of the step is the environment's),
     /// for timing the step's parts.
     pub acted: Instant,
+    /// The episode this step ended, if it ended one.
+    pub episode: Option<EpisodeEnd>,
+}
+
+/// A finished training episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeEnd {
+    /// Its undiscounted return.
+    pub ret: f64,
+    /// Its steps.
+    pub length: usize,
+    /// The task ended it (rather than the time limit).
+    pub terminated: bool,
 }
 
 /// Wall time of collecting steps, summed.
@@ -71,6 +85,8 @@ pub struct Collector {
     episode: u64,
     obs: Vec<f64>,
     next_obs: Vec<f64>,
+    episode_return: f64,
+    episode_length: usize,
 }
 
 /// The collector's state, as checkpoints store it (the observation and the physics
@@ -85,6 +101,10 @@ pub struct CollectorState {
     pub env_state: PhysState,
     /// Steps into the current episode (for the time limit).
     pub env_elapsed: usize,
+    /// The current episode's return so far (absent in checkpoints written before it was
+    /// kept: 0).
+    #[serde(default)]
+    pub episode_return: f64,
 }
 
 impl Collector {
@@ -99,6 +119,8 @@ impl Collector {
             episode: 0,
             obs,
             next_obs: vec![0.0; dim],
+            episode_return: 0.0,
+            episode_length: 0,
         }
     }
 
@@ -139,7 +161,17 @@ impl Collector {
             phys.as_ref()
                 .map(|p| (p.qpos.as_slice(), p.qvel.as_slice())),
         );
+        self.episode_return += s.reward;
+        self.episode_length += 1;
+        let mut episode = None;
         if s.terminated || s.truncated {
+            episode = Some(EpisodeEnd {
+                ret: self.episode_return,
+                length: self.episode_length,
+                terminated: s.terminated,
+            });
+            self.episode_return = 0.0;
+            self.episode_length = 0;
             self.episode += 1;
             self.env.reset(
                 Some(episode_seed(self.seed, self.episode)),
@@ -152,6 +184,7 @@ impl Collector {
             terminated: s.terminated,
             truncated: s.truncated,
             acted,
+            episode,
         })
     }
 
@@ -162,6 +195,7 @@ impl Collector {
             obs: self.obs.clone(),
             env_state: self.env.state(),
             env_elapsed: self.env.elapsed_steps(),
+            episode_return: self.episode_return,
         }
     }
 
@@ -169,23 +203,12 @@ impl Collector {
     pub fn restore(&mut self, state: CollectorState) -> Result<(), EnvError> {
         self.env.set_state(&state.env_state, &mut self.next_obs)?;
         self.env.set_elapsed_steps(state.env_elapsed);
+        self.episode_length = state.env_elapsed;
+        self.episode_return = state.episode_return;
         self.episode = state.episode;
         self.obs = state.obs;
         Ok(())
     }
-}
-
-/// Summary of one evaluation.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct EvalStats {
-    /// Mean undiscounted return.
-    pub mean: f64,
-    /// Population standard deviation of the returns.
-    pub std: f64,
-    /// The lowest return.
-    pub min: f64,
-    /// The highest return.
-    pub max: f64,
 }
 
 /// Undiscounted returns of the deterministic policy over `episodes` episodes seeded by

@@ -13,12 +13,13 @@ use crate::agents::replay::{Batch, ReplayBuffer};
 use crate::agents::run::checkpoint::{self, CheckpointError};
 use crate::agents::run::collect::{
     evaluate, evaluate_with_progress, splitmix, Behaviour, CollectTimes, Collector, CollectorState,
-    EvalStats,
+    EpisodeEnd,
 };
-use crate::agents::spec::PolicyKind;
+use crate::agents::run::observe::{ObserveError, Observer};
+use crate::config::{EvalStats, PolicyKind, RunConfig};
 use crate::envs::{Env, EnvError};
 use crate::run_folder::{
-    self, BiasRow, EvalRow, LogRow, RunConfig, RunFolderError, State, Status, Stretch, TrainRow,
+    self, BiasRow, EvalRow, LogRow, RunFolderError, State, Status, Stretch, TrainRow,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -32,7 +33,7 @@ use std::time::{Duration, Instant};
 pub enum TrainError {
     /// The hyper-parameters were refused.
     #[error(transparent)]
-    Spec(#[from] crate::agents::spec::SpecError),
+    Spec(#[from] crate::config::spec::SpecError),
     /// The task was refused or failed.
     #[error(transparent)]
     Env(#[from] EnvError),
@@ -89,6 +90,14 @@ pub enum TrainError {
     /// The bias measurement was asked for without stored physics states.
     #[error("the bias measurement rolls out from stored physics states: it needs store_states")]
     BiasNeedsStates,
+    /// An observer of the run failed.
+    #[error("an observer of the run failed at step {step}: {source}")]
+    Observer {
+        /// The environment step.
+        step: usize,
+        /// The observer's report.
+        source: ObserveError,
+    },
 }
 
 impl TrainError {
@@ -208,7 +217,7 @@ fn build_engine(cfg: &RunConfig, env: &dyn Env) -> Result<Engine, TrainError> {
     .map_err(|e| TrainError::Engine { step: 0, source: e })
 }
 
-/// The `config.json` path of a [`crate::run_folder::BiasConfig`] field.
+/// The `config.json` path of a [`crate::config::BiasConfig`] field.
 fn bias_field(field: &'static str) -> &'static str {
     match field {
         "every" => "bias.every",
@@ -315,6 +324,11 @@ pub struct Trainer {
     times: StepTimes,
     /// `status.json`'s record of the binaries and machines that trained the run.
     trained_by: Vec<Stretch>,
+    /// The episode the last step ended, until the loop has reported it.
+    ended: Option<EpisodeEnd>,
+    observers: Vec<Box<dyn Observer>>,
+    /// When this process started or resumed the run, and at which step.
+    started: (Instant, usize),
 }
 
 impl Trainer {
@@ -352,6 +366,9 @@ impl Trainer {
             last_eval: None,
             times: StepTimes::default(),
             trained_by: vec![Stretch::this_process(0)],
+            ended: None,
+            observers: Vec::new(),
+            started: (Instant::now(), 0),
             cfg,
         })
     }
@@ -397,6 +414,7 @@ impl Trainer {
                 reason: e.to_string(),
             })?;
         t.step = step;
+        t.started = (Instant::now(), step);
         let recorded = Status::read(out)?.map(|s| s.trained_by);
         t.trained_by = Stretch::resumed(recorded.unwrap_or_default(), step as u64);
         t.collect_rng = state.collect_rng;
@@ -410,6 +428,23 @@ impl Trainer {
         }
         t.last_eval = run_folder::read_eval(out)?.last().map(EvalRow::stats);
         Ok(t)
+    }
+
+    /// Adds an observer: from the next step on it hears the run's episodes, update
+    /// metrics, evaluations and checkpoints.
+    pub fn observe(&mut self, observer: Box<dyn Observer>) {
+        self.observers.push(observer);
+    }
+
+    fn notify(
+        &mut self,
+        mut event: impl FnMut(&mut dyn Observer) -> Result<(), ObserveError>,
+    ) -> Result<(), TrainError> {
+        let step = self.step;
+        for o in &mut self.observers {
+            event(o.as_mut()).map_err(|source| TrainError::Observer { step, source })?;
+        }
+        Ok(())
     }
 
     /// The run's configuration.
@@ -454,7 +489,9 @@ impl Trainer {
         Ok(())
     }
 
-    fn checkpoint(&self) -> Result<(), TrainError> {
+    fn checkpoint(&mut self) -> Result<(), TrainError> {
+        let step = self.step;
+        self.notify(|o| o.checkpoint(step))?;
         if !self.engine.params_finite() {
             return Err(TrainError::Diverged {
                 step: self.step,
@@ -496,6 +533,7 @@ impl Trainer {
             .collector
             .step(behaviour, &mut self.collect_rng, &mut self.replay)?;
         self.step = step;
+        self.ended = collected.episode;
         let mut end = Instant::now();
         self.times.collect.act += collected.acted - start;
         self.times.collect.env_step += end - collected.acted;
@@ -540,9 +578,16 @@ impl Trainer {
         while self.step < total {
             self.train_step()?;
             let step = self.step;
+            if let Some(episode) = self.ended.take() {
+                self.notify(|o| o.episode(step, &episode))?;
+            }
             if step.is_multiple_of(self.cfg.log_every) {
                 if self.window.updates > 0 {
-                    run_folder::append_rows(&self.out, &[self.window.row(step, soft)])?;
+                    let row = self.window.row(step, soft);
+                    run_folder::append_rows(&self.out, &[row])?;
+                    let (since, from) = self.started;
+                    let sps = (step - from) as f64 / since.elapsed().as_secs_f64();
+                    self.notify(|o| o.train(&row, sps))?;
                 }
                 self.window = Window::default();
             }
@@ -554,6 +599,7 @@ impl Trainer {
                     self.cfg.seed,
                 )?;
                 run_folder::append_rows(&self.out, &[EvalRow::new(step as u64, &e)])?;
+                self.notify(|o| o.eval(step, &e))?;
                 self.last_eval = Some(e);
                 self.plot()?;
             }
