@@ -22,6 +22,10 @@ beside=target/make-test-beside
 mkdir -p target "$beside"
 : > "$skip_log"
 
+# Each step's wall time, listed at the end (target/make-test-timings.txt).
+timings=target/make-test-timings.txt
+: > "$timings"
+
 # Each check beside the main sequence is a process group of its own (set -m), so that an
 # interrupted or failed `make test` stops it too.
 names=()
@@ -32,8 +36,10 @@ start_beside() {
     rm -f "$beside/$name.rc"
     (
         set +e
+        local started=$SECONDS
         nice -n 10 "$@" > "$beside/$name.log" 2>&1
         echo $? > "$beside/$name.rc"
+        echo "$((SECONDS - started)) s  (beside) $*" >> "$timings"
     ) &
     names+=("$name")
     pids+=($!)
@@ -60,7 +66,9 @@ finish_beside() {
 
 run() {
     echo "+ $*"
+    local started=$SECONDS
     "$@"
+    echo "$((SECONDS - started)) s  $*" >> "$timings"
 }
 
 run "$cargo" fmt --check
@@ -73,7 +81,9 @@ for features in "" "--features experiments" "--features deep" "--features mujoco
     run "$cargo" clippy --all-targets --no-default-features $features -- -D warnings
 done
 echo "+ $cargo test"
+started=$SECONDS
 "$cargo" test 2>&1 | tee "$test_output"
+echo "$((SECONDS - started)) s  $cargo test" >> "$timings"
 # Every test runs once, with the default features (the whole crate). The layers alone
 # (no features: targets, theory, tabular, plots; `experiments`, `deep`, `mujoco` and
 # `render` alone; see the README's "Layout") run their own unit tests, where the code
@@ -97,4 +107,6 @@ run scripts/docs-check.sh feature-sets
 run scripts/package-check.sh
 finish_beside
 run scripts/slurm-test.sh
+echo "make test: wall time by step (the beside steps overlap the rest):"
+sed 's/^/  /' "$timings"
 scripts/skip-line.sh "$skip_log" "$test_output"
