@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The documentation as `make test` checks it: rustdoc with warnings as errors for each
-# feature set (broken intra-doc links, missing docs), then as docs.rs builds it: every
+# feature set (broken intra-doc links, missing docs), of the library and the examples
+# (which also makes cargo resolve the dependencies as the lints and tests do, so that the
+# docs reuse their checked dependencies instead of checking them again), then as docs.rs builds it: every
 # feature, `--cfg docsrs` (nightly's feature marks, through RUSTC_BOOTSTRAP on this
 # stable toolchain) and DOCS_RS set, with MuJoCo pointed at an empty folder, so that the
 # build proves it needs no libmujoco. The docs.rs build has a target folder of its own:
@@ -25,7 +27,7 @@ esac
     "--no-default-features --features mujoco" "--no-default-features --features render"; do
     echo "docs-check: cargo doc --no-deps ${features:-(default features)}"
     # shellcheck disable=SC2086
-    RUSTDOCFLAGS="-D warnings" "$cargo" doc --no-deps --quiet $features
+    RUSTDOCFLAGS="-D warnings" "$cargo" doc --no-deps --quiet --lib --examples $features
 done
 
 [ "$part" = feature-sets ] && exit 0

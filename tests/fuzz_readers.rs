@@ -1463,7 +1463,11 @@ fn actions_error_is_accurate(e: &EnvFileError, text: &str, spec: &EnvSpec) {
             want,
         } => {
             assert_eq!(line(*row).split(',').count(), *got, "{e}");
-            assert_eq!((*task, *want), (spec.name, spec.act_dim), "{e}");
+            assert_eq!(
+                (task.as_str(), *want),
+                (spec.name.as_str(), spec.act_dim),
+                "{e}"
+            );
             assert_ne!(got, want, "{e}");
         }
         EnvFileError::NotAState { .. } => panic!("parse_actions: {e}"),
@@ -1477,7 +1481,7 @@ fn actions_csv_parses_are_typed_errors_or_correct() {
     let toy_spec = envs::make(toy::NAME).unwrap().spec().clone();
     // As wide as Humanoid-v5's action, which needs libmujoco to make.
     let wide = EnvSpec {
-        name: "Humanoid-v5",
+        name: "Humanoid-v5".into(),
         obs_dim: 348,
         act_dim: 17,
         act_low: vec![-0.4; 17],

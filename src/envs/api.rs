@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EnvSpec {
     /// Gymnasium's id, e.g. `Hopper-v5`.
-    pub name: &'static str,
+    pub name: String,
     /// The observation's length.
     pub obs_dim: usize,
     /// The action's length.
@@ -168,6 +168,14 @@ pub enum EnvError {
         name: String,
         /// The Cargo feature that adds it.
         feature: &'static str,
+    },
+    /// [`crate::envs::register`] refused a name.
+    #[error("cannot register task '{name}': {reason}")]
+    Registration {
+        /// The name given.
+        name: String,
+        /// Why it was refused.
+        reason: String,
     },
 }
 

@@ -51,7 +51,7 @@ pub enum EnvFileError {
         /// Its entries.
         got: usize,
         /// The task.
-        task: &'static str,
+        task: String,
         /// The task's [`EnvSpec::act_dim`].
         want: usize,
     },
@@ -108,7 +108,7 @@ pub fn parse_actions(text: &str, spec: &EnvSpec) -> Result<Vec<Vec<f64>>, EnvFil
             return Err(EnvFileError::RowLength {
                 row,
                 got: action.len(),
-                task: spec.name,
+                task: spec.name.clone(),
                 want: spec.act_dim,
             });
         }
@@ -126,7 +126,7 @@ mod tests {
 
     fn spec(act_dim: usize) -> EnvSpec {
         EnvSpec {
-            name: "Test-v0",
+            name: "Test-v0".into(),
             obs_dim: 1,
             act_dim,
             act_low: vec![-1.0; act_dim],

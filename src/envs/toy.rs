@@ -43,9 +43,15 @@ impl Default for PointReach {
 impl PointReach {
     /// A new task; call [`Env::reset`] before stepping it.
     pub fn new() -> PointReach {
+        PointReach::named(NAME)
+    }
+
+    /// The same task under another name (for registering copies of it, as tests and
+    /// examples of [`crate::envs::register`] do).
+    pub fn named(name: &str) -> PointReach {
         PointReach {
             spec: EnvSpec {
-                name: NAME,
+                name: name.into(),
                 obs_dim: 4,
                 act_dim: 2,
                 act_low: vec![-1.0; 2],

@@ -87,6 +87,9 @@ pub enum TrainError {
         /// Who holds it: `pid P on HOST`.
         holder: String,
     },
+    /// A task that is not one of the crate's own failed [`crate::envs::check()`].
+    #[error(transparent)]
+    TaskCheck(#[from] crate::envs::CheckError),
     /// The bias measurement was asked for without stored physics states.
     #[error("the bias measurement rolls out from stored physics states: it needs store_states")]
     BiasNeedsStates,
@@ -118,7 +121,8 @@ impl TrainError {
 pub const MAX_THREADS: usize = 1024;
 
 /// Checks a run's configuration: the spec, every count, the bias measurement's settings,
-/// the task's name, and the memory its engine and full replay buffer need.
+/// the task's name (a task that is not one of the crate's own must pass
+/// [`crate::envs::check()`]), and the memory its engine and full replay buffer need.
 pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
     cfg.spec.check()?;
     if let Some((what, _)) = cfg.counts().into_iter().find(|(_, v)| *v == 0) {
@@ -137,7 +141,10 @@ pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
             return Err(TrainError::BiasNeedsStates);
         }
     }
-    let env = crate::envs::make(&cfg.env)?;
+    let mut env = crate::envs::make(&cfg.env)?;
+    if !crate::envs::is_builtin(&cfg.env) {
+        crate::envs::check(env.as_mut())?;
+    }
     check_memory(cfg, env.as_ref(), true, cfg.eval_episodes)
 }
 

@@ -161,7 +161,7 @@ impl MujocoEnv {
         }
         let ctrlrange = model.actuator_ctrlrange();
         let spec = EnvSpec {
-            name: task.name(),
+            name: task.name().into(),
             obs_dim: task.obs_dim(),
             act_dim: nu,
             act_low: ctrlrange.iter().map(|r| r[0]).collect(),
