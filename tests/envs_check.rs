@@ -1,12 +1,16 @@
-//! A user's own task: `envs::check` names each broken promise of the `Env` interface,
-//! one faulty task per promise, and the trainer refuses such a task before writing
-//! anything; a sound registered task trains, stops, resumes exactly and evaluates through
-//! the library like a built-in one.
+//! A user's own task and observer: `envs::check` names each broken promise of the `Env`
+//! interface, one faulty task per promise, and the trainer refuses such a task before
+//! writing anything; a sound registered task trains, stops, resumes exactly and evaluates
+//! through the library like a built-in one; a run in memory writes nothing and tells a
+//! user's own observer of every episode, log window, evaluation and checkpoint.
 
+use opac::agents::run::collect::EpisodeEnd;
+use opac::agents::run::observe::{ObserveError, Observer};
 use opac::agents::run::trainer::{evaluate_run, RunOptions, TrainError, Trainer};
 use opac::config::{Algo, RunConfig, Spec};
 use opac::envs::toy::PointReach;
 use opac::envs::{self, CheckError, Env, EnvError, EnvSpec, PhysState, Step};
+use opac::run_folder::TrainRow;
 use std::path::PathBuf;
 
 /// One broken promise.
@@ -265,4 +269,70 @@ fn a_registered_task_trains_stops_resumes_exactly_and_evaluates() {
     );
     std::fs::remove_dir_all(&full).unwrap();
     std::fs::remove_dir_all(&cut).unwrap();
+}
+
+/// What a user's observer heard, in order.
+#[derive(Default)]
+struct Heard {
+    episodes: Vec<(usize, usize)>,
+    train: Vec<u64>,
+    evals: Vec<usize>,
+    checkpoints: Vec<usize>,
+}
+
+struct Recorder(std::rc::Rc<std::cell::RefCell<Heard>>);
+
+impl Observer for Recorder {
+    fn episode(&mut self, step: usize, e: &EpisodeEnd) -> Result<(), ObserveError> {
+        assert!(e.ret.is_finite() && e.length >= 1 && e.length <= 50);
+        self.0.borrow_mut().episodes.push((step, e.length));
+        Ok(())
+    }
+    fn train(&mut self, row: &TrainRow, steps_per_second: f64) -> Result<(), ObserveError> {
+        assert!(row.critic_loss.is_finite() && steps_per_second > 0.0);
+        self.0.borrow_mut().train.push(row.step);
+        Ok(())
+    }
+    fn eval(&mut self, step: usize, _: &opac::config::EvalStats) -> Result<(), ObserveError> {
+        self.0.borrow_mut().evals.push(step);
+        Ok(())
+    }
+    fn checkpoint(&mut self, step: usize) -> Result<(), ObserveError> {
+        self.0.borrow_mut().checkpoints.push(step);
+        Ok(())
+    }
+}
+
+#[test]
+fn a_run_in_memory_writes_nothing_and_tells_a_users_observer_everything() {
+    let heard = std::rc::Rc::new(std::cell::RefCell::new(Heard::default()));
+    let mut t = Trainer::in_memory(small("PointReach-v0", 600)).unwrap();
+    t.observe(Box::new(Recorder(heard.clone())));
+    let before: Vec<_> = std::fs::read_dir(".")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    t.run(&RunOptions::default()).unwrap();
+    let after: Vec<_> = std::fs::read_dir(".")
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(before.len(), after.len(), "a run in memory wrote {after:?}");
+    let h = heard.borrow();
+    assert_eq!(h.evals, [200, 400, 600]);
+    assert_eq!(h.checkpoints, [300, 600]);
+    // Updates start with the first full batch (32 transitions), so every window from
+    // step 100 on has some.
+    assert_eq!(h.train, [100, 200, 300, 400, 500, 600]);
+    // Each episode ends after its length in steps: the ends are the running sums.
+    let mut end = 0;
+    for &(step, length) in &h.episodes {
+        end += length;
+        assert_eq!(step, end);
+    }
+    assert!(
+        h.episodes.len() >= 12,
+        "{} episodes of at most 50 steps",
+        h.episodes.len()
+    );
 }

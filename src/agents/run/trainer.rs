@@ -317,7 +317,8 @@ pub struct Trainer {
     cfg: RunConfig,
     /// Held while the trainer writes its folder (none in memory).
     _lock: Option<run_folder::FolderLock>,
-    out: PathBuf,
+    /// The run folder; `None` in memory.
+    out: Option<PathBuf>,
     engine: Engine,
     replay: ReplayBuffer,
     collector: Collector,
@@ -340,15 +341,16 @@ pub struct Trainer {
 
 impl Trainer {
     /// The run's engine, replay buffer and environments, in memory: no file is read or
-    /// written. [`Trainer::create`] and [`Trainer::resume`] give it a folder; `opac
-    /// bench` times its [`Trainer::train_step`] as it is.
+    /// written, and [`Trainer::run`] trains, evaluates and tells its observers only.
+    /// [`Trainer::create`] and [`Trainer::resume`] give it a folder; `opac bench` times
+    /// its [`Trainer::train_step`] as it is.
     pub fn in_memory(cfg: RunConfig) -> Result<Trainer, TrainError> {
-        Trainer::build(cfg, Path::new(""), None)
+        Trainer::build(cfg, None, None)
     }
 
     fn build(
         cfg: RunConfig,
-        out: &Path,
+        out: Option<&Path>,
         lock: Option<run_folder::FolderLock>,
     ) -> Result<Trainer, TrainError> {
         check_config(&cfg)?;
@@ -360,7 +362,7 @@ impl Trainer {
         let replay = ReplayBuffer::new(replay_capacity(&cfg), spec.obs_dim, spec.act_dim, phys);
         Ok(Trainer {
             _lock: lock,
-            out: out.to_path_buf(),
+            out: out.map(Path::to_path_buf),
             engine,
             replay,
             collector: Collector::new(env, cfg.seed),
@@ -396,7 +398,7 @@ impl Trainer {
             }
             run_folder::remove_run(out)?;
         }
-        let t = Trainer::build(cfg, out, Some(lock))?;
+        let t = Trainer::build(cfg, Some(out), Some(lock))?;
         t.cfg.write(out)?;
         run_folder::start_log::<EvalRow>(out)?;
         run_folder::start_log::<TrainRow>(out)?;
@@ -412,7 +414,7 @@ impl Trainer {
     pub fn resume(out: &Path) -> Result<Trainer, TrainError> {
         let cfg = RunConfig::read(out)?;
         let lock = lock(out)?;
-        let mut t = Trainer::build(cfg, out, Some(lock))?;
+        let mut t = Trainer::build(cfg, Some(out), Some(lock))?;
         let ck = out.join(run_folder::CHECKPOINT);
         let (step, run) = checkpoint::load(&ck, &mut t.engine, &mut t.replay)?;
         let state: LoopState =
@@ -486,13 +488,24 @@ impl Trainer {
     }
 
     fn write_status(&self, state: State) -> Result<(), TrainError> {
+        let Some(out) = &self.out else {
+            return Ok(());
+        };
         Status {
             state,
             step: self.step as u64,
             total_steps: self.cfg.steps as u64,
             trained_by: self.trained_by.clone(),
         }
-        .write(&self.out)?;
+        .write(out)?;
+        Ok(())
+    }
+
+    /// Appends `rows` to their log in the run folder (none in memory).
+    fn append<R: LogRow>(&self, rows: &[R]) -> Result<(), TrainError> {
+        if let Some(out) = &self.out {
+            run_folder::append_rows(out, rows)?;
+        }
         Ok(())
     }
 
@@ -515,13 +528,15 @@ impl Trainer {
             window: self.window.clone(),
         };
         let run = serde_json::to_value(&state).expect("loop state serialises");
-        checkpoint::save(
-            &self.out.join(run_folder::CHECKPOINT),
-            self.step,
-            &self.engine,
-            &self.replay,
-            run,
-        )?;
+        if let Some(out) = &self.out {
+            checkpoint::save(
+                &out.join(run_folder::CHECKPOINT),
+                self.step,
+                &self.engine,
+                &self.replay,
+                run,
+            )?;
+        }
         self.write_status(State::Running)
     }
 
@@ -591,7 +606,7 @@ impl Trainer {
             if step.is_multiple_of(self.cfg.log_every) {
                 if self.window.updates > 0 {
                     let row = self.window.row(step, soft);
-                    run_folder::append_rows(&self.out, &[row])?;
+                    self.append(&[row])?;
                     let (since, from) = self.started;
                     let sps = (step - from) as f64 / since.elapsed().as_secs_f64();
                     self.notify(|o| o.train(&row, sps))?;
@@ -605,7 +620,7 @@ impl Trainer {
                     self.cfg.eval_episodes,
                     self.cfg.seed,
                 )?;
-                run_folder::append_rows(&self.out, &[EvalRow::new(step as u64, &e)])?;
+                self.append(&[EvalRow::new(step as u64, &e)])?;
                 self.notify(|o| o.eval(step, &e))?;
                 self.last_eval = Some(e);
                 self.plot()?;
@@ -633,10 +648,13 @@ impl Trainer {
         Ok(self.last_eval)
     }
 
-    /// Draws `curve.png` from `eval.csv` (mean with a one-std band).
+    /// Draws `curve.png` from `eval.csv` (mean with a one-std band); nothing in memory.
     pub fn plot(&self) -> Result<(), TrainError> {
+        let Some(out) = &self.out else {
+            return Ok(());
+        };
         plot_curve(
-            &self.out,
+            out,
             &format!(
                 "{} on {} (seed {})",
                 self.cfg.spec.algo, self.cfg.env, self.cfg.seed
@@ -660,8 +678,7 @@ impl Trainer {
             self.cfg.seed,
             self.step,
         )?;
-        run_folder::append_rows(&self.out, &rows)?;
-        Ok(())
+        self.append(&rows)
     }
 }
 
