@@ -92,7 +92,7 @@ pub fn run(args: TheoryArgs) -> anyhow::Result<()> {
     crate::resources::check(
         &format!(
             "the Monte-Carlo block and the table (--m-max {})",
-            cfg.m_max
+            cfg.m_max()
         ),
         memory_needed(&cfg),
     )?;
@@ -199,8 +199,8 @@ fn mc_by_m(rows: &[ClaimRow], claim: &str) -> Vec<f64> {
 }
 
 fn write_figures(cfg: &CheckedConfig, rows: &[ClaimRow], dir: &Path) -> anyhow::Result<()> {
-    let (eps, gamma) = (cfg.model.eps(), cfg.model.gamma());
-    let series = fig1a_series(&cfg.model, cfg.m_max)?;
+    let (eps, gamma) = (cfg.model().eps(), cfg.model().gamma());
+    let series = fig1a_series(cfg.model(), cfg.m_max())?;
     let ms: Vec<f64> = series.iter().map(|p| p.m as f64).collect();
     let mst3 = series.iter().find(|p| p.m == 3).map_or(f64::NAN, |p| p.mst);
     let min2 = series[0].min;

@@ -115,23 +115,53 @@ impl Default for TheoryConfig {
     }
 }
 
-/// [`TheoryConfig`] after validation.
+/// [`TheoryConfig`] after validation ([`TheoryConfig::check`], the only way to make one).
 #[derive(Debug, Clone, Copy)]
 pub struct CheckedConfig {
+    model: ErrorModel,
+    policy: PolicyModel,
+    tadd: TaddModel,
+    action_scale: f64,
+    m_max: usize,
+    samples: usize,
+    seed: u64,
+}
+
+impl CheckedConfig {
     /// `eps` and `gamma`, with `M = m_max`.
-    pub model: ErrorModel,
+    pub fn model(&self) -> &ErrorModel {
+        &self.model
+    }
+
     /// `mu`, `sigma`, `alpha`, `delta` and `clip`.
-    pub policy: PolicyModel,
+    pub fn policy(&self) -> &PolicyModel {
+        &self.policy
+    }
+
     /// `beta` and `lambda`.
-    pub tadd: TaddModel,
+    pub fn tadd(&self) -> &TaddModel {
+        &self.tadd
+    }
+
     /// The tanh squashing bound, positive and finite.
-    pub action_scale: f64,
+    pub fn action_scale(&self) -> f64 {
+        self.action_scale
+    }
+
     /// The largest M, at least 2.
-    pub m_max: usize,
+    pub fn m_max(&self) -> usize {
+        self.m_max
+    }
+
     /// Monte-Carlo samples per row, at least [`MIN_SAMPLES`].
-    pub samples: usize,
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
     /// The base seed.
-    pub seed: u64,
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
 }
 
 impl TheoryConfig {
