@@ -53,6 +53,8 @@ fn the_package_holds_the_library_and_what_it_loads_and_no_tests_or_results() {
         "assets/DejaVuSans.ttf",
         "assets/DejaVuSans.LICENSE",
         "examples/train_opac.rs",
+        "examples/custom_task/main.rs",
+        "examples/custom_task/pendulum.rs",
         "benches/tabular.rs",
         "theory/errata.md",
     ] {
