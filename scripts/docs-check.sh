@@ -3,11 +3,13 @@
 # feature set (broken intra-doc links, missing docs), of the library and the examples
 # (which also makes cargo resolve the dependencies as the lints and tests do, so that the
 # docs reuse their checked dependencies instead of checking them again), then as docs.rs builds it: every
-# feature, `--cfg docsrs` (nightly's feature marks, through RUSTC_BOOTSTRAP on this
-# stable toolchain) and DOCS_RS set, with MuJoCo pointed at an empty folder, so that the
-# build proves it needs no libmujoco. The docs.rs build has a target folder of its own:
-# its DOCS_RS and MUJOCO_DYNAMIC_LINK_DIR would otherwise make the next ordinary build
-# re-run mujoco-rs's build script.
+# feature, `--cfg docsrs` (nightly's feature marks, through RUSTC_BOOTSTRAP given to
+# rustdoc alone on this stable toolchain) and DOCS_RS set, with MuJoCo pointed at an empty
+# folder, so that the build proves it needs no libmujoco. It shares the target folder:
+# with --no-deps rustdoc documents this crate only, and RUSTC_BOOTSTRAP stays out of the
+# rustc runs, whose dependencies' build scripts (proc-macro2's, anyhow's) would re-run on
+# it; only mujoco-rs's build script and this crate's see DOCS_RS, and re-run for the next
+# ordinary build.
 #
 #   scripts/docs-check.sh [feature-sets|docs-rs]   (both when no part is named)
 set -euo pipefail
@@ -31,9 +33,14 @@ esac
 done
 
 [ "$part" = feature-sets ] && exit 0
-no_mujoco=$(mktemp -d)
-trap 'rm -rf "$no_mujoco"' EXIT
+scratch=$(mktemp -d)
+trap 'rm -rf "$scratch"' EXIT
+no_mujoco=$scratch/no-mujoco
+mkdir "$no_mujoco"
+rustdoc=$scratch/rustdoc
+printf '#!/bin/sh\nRUSTC_BOOTSTRAP=1 exec %s "$@"\n' "$(rustup which rustdoc 2> /dev/null || command -v rustdoc)" > "$rustdoc"
+chmod +x "$rustdoc"
 echo "docs-check: as docs.rs builds it (DOCS_RS=1, --all-features, --cfg docsrs, no MuJoCo)"
-DOCS_RS=1 MUJOCO_DYNAMIC_LINK_DIR="$no_mujoco" RUSTC_BOOTSTRAP=1 \
+DOCS_RS=1 MUJOCO_DYNAMIC_LINK_DIR="$no_mujoco" RUSTDOC="$rustdoc" \
     RUSTDOCFLAGS="--cfg docsrs -D warnings" \
-    "$cargo" doc --no-deps --quiet --all-features --target-dir target/docsrs
+    "$cargo" doc --no-deps --quiet --all-features

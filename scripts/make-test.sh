@@ -5,10 +5,14 @@
 # (scripts/dependent-check.sh), and the real-Slurm sweep test (scripts/slurm-test.sh).
 # The last line says what was skipped and why (scripts/skip-line.sh).
 #
-# The docs.rs-style build and the dependent crate build in target folders of their own,
-# so they run beside the rest at a lower priority, on the core that the main sequence
-# leaves idle (rustc's single-threaded front end, link steps, test binaries that use one
-# core); their output is kept in target/make-test-beside/ and shown when they end.
+# Two lanes share the two cores. The tests build in target/ (the critical path: the
+# dependencies compiled, then this crate in ten shapes, then the tests run); the lints
+# and the docs only type-check, so they build in target/lint beside them at a lower
+# priority (their dependencies are checked, not compiled, and would not be shared
+# anyway), on the core the tests leave idle (rustc's single-threaded front end, link
+# steps, test binaries that use one core). The dependent crate builds in a target
+# folder of its own, lower still. Each lane's output is kept in target/make-test-beside/
+# and shown when it ends; a failure in any lane fails `make test`.
 #
 #   scripts/make-test.sh      (CARGO, OPAC_SKIP_LOG and OPAC_TEST_OUTPUT from the Makefile)
 set -euo pipefail -m
@@ -31,15 +35,16 @@ timings=target/make-test-timings.txt
 names=()
 pids=()
 start_beside() {
-    local name=$1
-    shift
+    local name=$1 niceness=$2
+    shift 2
     rm -f "$beside/$name.rc"
     (
         set +e
+        renice -n "$niceness" -p "$BASHPID" > /dev/null
         local started=$SECONDS
-        nice -n 10 "$@" > "$beside/$name.log" 2>&1
+        ("$@") > "$beside/$name.log" 2>&1
         echo $? > "$beside/$name.rc"
-        echo "$((SECONDS - started)) s  (beside) $*" >> "$timings"
+        echo "$((SECONDS - started)) s  (beside) $name" >> "$timings"
     ) &
     names+=("$name")
     pids+=($!)
@@ -68,18 +73,30 @@ run() {
     echo "+ $*"
     local started=$SECONDS
     "$@"
-    echo "$((SECONDS - started)) s  $*" >> "$timings"
+    echo "$((SECONDS - started)) s  ${lane:-}$*" >> "$timings"
+}
+
+layers=("" "--features experiments" "--features deep" "--features mujoco" "--features render")
+
+# Lints of each feature set, then the docs (scripts/docs-check.sh): each feature set's,
+# and last the docs.rs build, whose DOCS_RS makes the next ordinary build in its target
+# folder re-run mujoco-rs's build script and this crate's.
+lint_lane() {
+    set -e
+    local lane="(lints) "
+    export CARGO_TARGET_DIR=$PWD/target/lint
+    run "$cargo" clippy --all-targets -- -D warnings
+    for features in "${layers[@]}"; do
+        # shellcheck disable=SC2086
+        run "$cargo" clippy --all-targets --no-default-features $features -- -D warnings
+    done
+    run scripts/docs-check.sh feature-sets
+    run scripts/docs-check.sh docs-rs
 }
 
 run "$cargo" fmt --check
-start_beside docs-rs scripts/docs-check.sh docs-rs
-start_beside dependent scripts/dependent-check.sh
-run "$cargo" clippy --all-targets -- -D warnings
-for features in "" "--features experiments" "--features deep" "--features mujoco" \
-    "--features render"; do
-    # shellcheck disable=SC2086
-    run "$cargo" clippy --all-targets --no-default-features $features -- -D warnings
-done
+start_beside lints 5 lint_lane
+start_beside dependent 10 scripts/dependent-check.sh
 echo "+ $cargo test"
 started=$SECONDS
 "$cargo" test 2>&1 | tee "$test_output"
@@ -89,8 +106,7 @@ echo "$((SECONDS - started)) s  $cargo test" >> "$timings"
 # `render` alone; see the README's "Layout") run their own unit tests, where the code
 # that differs by feature lives; running the integration tests again per layer would
 # run the same code a second time, at minutes a layer.
-for features in "" "--features experiments" "--features deep" "--features mujoco" \
-    "--features render"; do
+for features in "${layers[@]}"; do
     # shellcheck disable=SC2086
     run "$cargo" test --no-default-features $features --lib
 done
@@ -103,10 +119,9 @@ if [ -n "$deep_deps" ]; then
     echo "$deep_deps" >&2
     exit 1
 fi
-run scripts/docs-check.sh feature-sets
 run scripts/package-check.sh
-finish_beside
 run scripts/slurm-test.sh
-echo "make test: wall time by step (the beside steps overlap the rest):"
+finish_beside
+echo "make test: wall time by step (the lanes beside overlap the tests):"
 sed 's/^/  /' "$timings"
 scripts/skip-line.sh "$skip_log" "$test_output"
