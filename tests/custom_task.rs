@@ -94,7 +94,10 @@ fn gymnasiums_recorded_episodes_replay_to_the_last_bit() {
     }
     // The recording reaches both clips and the angle's wrap, so each is checked.
     assert!(clipped_torques > 0 && top_speed == 8.0 && wrapped);
-    assert!(rounded_apart <= 1, "{rounded_apart} rewards differ in the last place");
+    assert!(
+        rounded_apart <= 1,
+        "{rounded_apart} rewards differ in the last place"
+    );
 }
 
 #[test]

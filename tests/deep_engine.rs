@@ -329,7 +329,6 @@ fn stored_physics_states_match_their_observations_and_survive_a_checkpoint() {
     cfg.checkpoint_every = 250;
     let mut t = Trainer::create(cfg, &out, false).unwrap();
     t.run(&RunOptions {
-        progress: false,
         stop_after: Some(300),
     })
     .unwrap();

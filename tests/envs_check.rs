@@ -250,7 +250,6 @@ fn a_registered_task_trains_stops_resumes_exactly_and_evaluates() {
         .unwrap();
     let stop = RunOptions {
         stop_after: Some(550),
-        ..RunOptions::default()
     };
     Trainer::create(small("MyReach-v0", 900), &cut, false)
         .unwrap()

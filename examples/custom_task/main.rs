@@ -13,9 +13,9 @@
 mod pendulum;
 
 use anyhow::Context;
-use opac::agents::run::observe::TensorBoard;
+use opac::agents::run::observe::{ObserveError, Observer, TensorBoard};
 use opac::agents::run::trainer::{RunOptions, Trainer};
-use opac::config::{Algo, AlphaLoss, LogStdBound, RunConfig, Spec};
+use opac::config::{Algo, AlphaLoss, EvalStats, LogStdBound, RunConfig, Spec};
 use opac::envs::{self, Env};
 use opac::run_folder::{inspect, Condition};
 use pendulum::Pendulum;
@@ -80,11 +80,11 @@ fn main() -> anyhow::Result<()> {
             anyhow::bail!("{} is not a run folder; choose another", out.display())
         }
     };
+    // 5. Watch it: TensorBoard's event files in `out/tb/` (`tensorboard --logdir runs`),
+    //    and a line per evaluation from an observer of our own (below).
     trainer.observe(Box::new(TensorBoard::open(&out, trainer.step())?));
-    let last = trainer.run(&RunOptions {
-        progress: true,
-        ..RunOptions::default()
-    })?;
+    trainer.observe(Box::new(PrintEvaluations));
+    let last = trainer.run(&RunOptions::default())?;
 
     // Deterministic policy, 10 episodes, undiscounted return.
     if let Some(e) = last {
@@ -98,4 +98,17 @@ fn main() -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// An observer of our own: one line per evaluation on stdout.
+struct PrintEvaluations;
+
+impl Observer for PrintEvaluations {
+    fn eval(&mut self, step: usize, e: &EvalStats) -> Result<(), ObserveError> {
+        println!(
+            "step {step:>6}: evaluation return {:>8.1} ± {:.1}",
+            e.mean, e.std
+        );
+        Ok(())
+    }
 }

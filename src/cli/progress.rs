@@ -1,8 +1,11 @@
-//! The progress bar of the long commands (`opac theory`, `opac tabular`, `opac report`):
-//! the library's [`Progress`] hook drawn with indicatif on stderr, in the look of
-//! `opac train`'s bar, when stderr is a terminal; nothing at all when it is not, so
-//! that logs and pipes get no escape codes.
+//! The progress bars of the command line, drawn with indicatif on stderr when it is a
+//! terminal, and nothing at all when it is not, so that logs and pipes get no escape
+//! codes: [`Bar`], the library's [`Progress`] hook of the long commands (`opac theory`,
+//! `opac tabular`, `opac report`, `opac eval`), and [`TrainBar`], an [`Observer`] of
+//! `opac train`'s runs.
 
+use crate::agents::run::observe::{ObserveError, Observer};
+use crate::config::EvalStats;
 use crate::progress::Progress;
 use indicatif::{HumanCount, ProgressBar, ProgressState, ProgressStyle};
 use std::io::IsTerminal;
@@ -77,5 +80,56 @@ impl Progress for Bar {
         if let Some(b) = &self.bar {
             b.set_message(what.to_string());
         }
+    }
+}
+
+/// `opac train`'s bar: the run's steps with their rate, the time left, and the last
+/// evaluation's mean and std; left at its last state when the run finishes.
+#[derive(Debug)]
+pub struct TrainBar {
+    bar: ProgressBar,
+}
+
+impl TrainBar {
+    /// A bar on stderr (indicatif draws nothing where stderr is not a terminal).
+    pub fn stderr() -> TrainBar {
+        let style =
+            ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {rate}  ETA {eta}  {msg}")
+                .expect("valid template")
+                // indicatif's own {per_sec} prints four decimals (149.6841/s).
+                .with_key(
+                    "rate",
+                    |state: &ProgressState, w: &mut dyn std::fmt::Write| {
+                        let _ = write!(w, "{:.1} steps/s", state.per_sec());
+                    },
+                );
+        TrainBar {
+            bar: ProgressBar::new(0).with_style(style),
+        }
+    }
+}
+
+impl Observer for TrainBar {
+    fn start(&mut self, step: usize, total: usize) -> Result<(), ObserveError> {
+        self.bar.set_length(total as u64);
+        self.bar.set_position(step as u64);
+        self.bar.reset_eta();
+        Ok(())
+    }
+
+    fn eval(&mut self, _step: usize, e: &EvalStats) -> Result<(), ObserveError> {
+        self.bar
+            .set_message(format!("eval {:.1} ± {:.1}", e.mean, e.std));
+        Ok(())
+    }
+
+    fn step(&mut self, step: usize) -> Result<(), ObserveError> {
+        self.bar.set_position(step as u64);
+        Ok(())
+    }
+
+    fn finish(&mut self, _step: usize) -> Result<(), ObserveError> {
+        self.bar.finish();
+        Ok(())
     }
 }

@@ -308,7 +308,6 @@ pub(crate) fn set_threads(n: usize) -> anyhow::Result<()> {
 /// Runs `opac train`: a new run into `--out`, or `--resume` of one.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let opts = RunOptions {
-        progress: !args.quiet,
         stop_after: args.stop_after,
     };
     let (mut trainer, dir) = if let Some(dir) = &args.resume {
@@ -338,6 +337,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         let tb = TensorBoard::open(&dir, trainer.step())
             .with_context(|| format!("opening {}", tb_dir.display()))?;
         trainer.observe(Box::new(tb));
+    }
+    if !args.quiet {
+        trainer.observe(Box::new(crate::cli::progress::TrainBar::stderr()));
     }
     let last = trainer.run(&opts)?;
     if let Some(e) = last {

@@ -2,10 +2,13 @@
 //! [`TensorBoard`], which writes what it hears as TensorBoard event files in the run
 //! folder's `tb/` under CleanRL's tag names.
 //!
-//! An observer hears, in order: training episodes as they end, the update metrics at
-//! the logging cadence (`log_every`), evaluations, and each checkpoint just before it is
-//! written, so that what it keeps up to that step can be made durable with it. A run
-//! resumed from a checkpoint at step `S` reports again everything after `S`.
+//! An observer hears, in order: the run's start (its first step and its length), then
+//! at each environment step the training episode that ended there, the update metrics
+//! at the logging cadence (`log_every`), the evaluation, the step itself, and the
+//! checkpoint, just before it is written, so that what the observer keeps up to that
+//! step can be made durable with it; at the end, the finish. A run resumed from a
+//! checkpoint at step `S` starts again at `S` and reports again everything after it.
+//! `opac train`'s progress bar and [`TensorBoard`] are observers; so is a user's own.
 
 use crate::agents::run::collect::EpisodeEnd;
 use crate::config::EvalStats;
@@ -18,6 +21,20 @@ pub type ObserveError = Box<dyn std::error::Error + Send + Sync>;
 
 /// What the trainer reports as a run goes. Every method does nothing by default.
 pub trait Observer {
+    /// The run starts at environment step `step` (0, or the checkpoint it resumes from)
+    /// and trains to `total`.
+    fn start(&mut self, step: usize, total: usize) -> Result<(), ObserveError> {
+        let _ = (step, total);
+        Ok(())
+    }
+
+    /// Environment step `step` is done, with what it reported before. Called at every
+    /// step: keep it cheap.
+    fn step(&mut self, step: usize) -> Result<(), ObserveError> {
+        let _ = step;
+        Ok(())
+    }
+
     /// A training episode ended at environment step `step`.
     fn episode(&mut self, step: usize, episode: &EpisodeEnd) -> Result<(), ObserveError> {
         let _ = (step, episode);
@@ -39,6 +56,12 @@ pub trait Observer {
 
     /// A checkpoint at `step` is about to be written: a resumed run starts after it.
     fn checkpoint(&mut self, step: usize) -> Result<(), ObserveError> {
+        let _ = step;
+        Ok(())
+    }
+
+    /// The run reached its last step, `step`, and wrote its final checkpoint.
+    fn finish(&mut self, step: usize) -> Result<(), ObserveError> {
         let _ = step;
         Ok(())
     }

@@ -286,11 +286,10 @@ struct LoopState {
     window: Window,
 }
 
-/// What [`Trainer::run`] should do besides training.
+/// What [`Trainer::run`] should do besides training (its observers, [`Trainer::observe`],
+/// watch it).
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
-    /// Draw a progress bar on stderr.
-    pub progress: bool,
     /// Stop after this step without the final checkpoint, as if killed (for tests of
     /// resumption).
     pub stop_after: Option<usize>,
@@ -591,11 +590,8 @@ impl Trainer {
     /// the last evaluation.
     pub fn run(&mut self, opts: &RunOptions) -> Result<Option<EvalStats>, TrainError> {
         let total = self.cfg.steps;
-        let bar = progress_bar(opts.progress, total as u64, "steps");
-        if let Some(b) = &bar {
-            b.set_position(self.step as u64);
-            b.reset_eta();
-        }
+        let first = self.step;
+        self.notify(|o| o.start(first, total))?;
         let soft = self.cfg.spec.entropy && self.cfg.spec.policy == PolicyKind::Gaussian;
         while self.step < total {
             self.train_step()?;
@@ -626,12 +622,7 @@ impl Trainer {
                 self.plot()?;
             }
             self.measure_bias()?;
-            if let Some(b) = &bar {
-                b.set_position(step as u64);
-                if let Some(e) = &self.last_eval {
-                    b.set_message(format!("eval {:.1} ± {:.1}", e.mean, e.std));
-                }
-            }
+            self.notify(|o| o.step(step))?;
             if opts.stop_after == Some(step) {
                 return Ok(self.last_eval);
             }
@@ -639,12 +630,10 @@ impl Trainer {
                 self.checkpoint()?;
             }
         }
-        if let Some(b) = bar {
-            b.finish();
-        }
         self.checkpoint()?;
         self.write_status(State::Finished)?;
         self.plot()?;
+        self.notify(|o| o.finish(total))?;
         Ok(self.last_eval)
     }
 
@@ -680,27 +669,6 @@ impl Trainer {
         )?;
         self.append(&rows)
     }
-}
-
-/// A bar on stderr counting `total` `unit`s with their rate and the time left, when
-/// `enabled`; indicatif draws nothing where stderr is not a terminal.
-fn progress_bar(enabled: bool, total: u64, unit: &'static str) -> Option<indicatif::ProgressBar> {
-    enabled.then(|| {
-        let b = indicatif::ProgressBar::new(total);
-        let template = format!("{{bar:30}} {{pos}}/{{len}} {unit}  {{rate}}  ETA {{eta}}  {{msg}}");
-        b.set_style(
-            indicatif::ProgressStyle::with_template(&template)
-                .expect("valid template")
-                // indicatif's own {per_sec} prints four decimals (149.6841/s).
-                .with_key(
-                    "rate",
-                    move |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
-                        let _ = write!(w, "{:.1} {unit}/s", state.per_sec());
-                    },
-                ),
-        );
-        b
-    })
 }
 
 /// `curve.png` of a run folder: the evaluation mean against steps, shaded +- one std.
