@@ -45,6 +45,7 @@ fn rules(c: &mut Criterion) {
                 3,
                 |r, mut row| fill_uniform(r, row.as_slice_mut().unwrap(), 0.5),
                 mst_unchecked,
+                &opac::progress::Silent,
             )
         })
     });

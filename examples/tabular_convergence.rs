@@ -31,7 +31,7 @@ fn run(schedule: Schedule) -> Result<(), Box<dyn std::error::Error>> {
     // 1. P[s, a, s'] ~ Dirichlet(1), r̄(s, a) ~ N(0, 1), reward noise N(0, 1).
     let mdp = FiniteMdp::random(STATES, ACTIONS, GAMMA, 1.0, 1.0, SEED)?;
     // Q* = T Q*, by value iteration to 1e-10 in the sup norm.
-    let q_star = mdp.value_iteration(1e-10)?.q;
+    let q_star = mdp.value_iteration(1e-10, &opac::progress::Silent)?.q;
 
     // 2. Three tables, every entry drawn independently from U[-1, 1].
     let params = LearnerParams {

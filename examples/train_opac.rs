@@ -80,7 +80,7 @@ fn main() -> anyhow::Result<()> {
         }
         if t % 2_500 == 0 {
             // Deterministic policy (the mean action), no noise, undiscounted return.
-            let e = evaluate(&agent, eval_env.as_mut(), 10, seed)?;
+            let e = evaluate(&agent, eval_env.as_mut(), 10, seed, &opac::progress::Silent)?;
             println!("step {t}: evaluation return {:.1} ± {:.1}", e.mean, e.std);
         }
     }

@@ -5,13 +5,13 @@
 //! interval `mean +- z s / sqrt(n)`. Draws are made in blocks into an ndarray buffer of
 //! `[rows, M]` values, the statistic is evaluated row by row, and the sums are kept in
 //! compensated (Kahan-Babuska) form so that a million samples lose no precision.
-//! Memory is one block ([`block_bytes`]), however many samples are drawn; the
-//! `_with_progress` variants report the draws to a [`Progress`] hook.
+//! Memory is one block ([`block_bytes`]), however many samples are drawn; the draws
+//! are reported to a [`Progress`] hook.
 //!
 //! The same `seed` gives the same numbers on every machine: the generator is ChaCha8
 //! (`rand_chacha`), whose stream is specified, and the block size is fixed.
 
-use crate::progress::{Progress, Silent};
+use crate::progress::Progress;
 use ndarray::{Array2, ArrayViewMut1};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -122,18 +122,12 @@ impl Accumulator {
 /// `fill_row` (which draws from the generator) and `g` maps a row to one number.
 ///
 /// `samples` rows are drawn, in blocks of [`BLOCK_ROWS`], from `ChaCha8Rng::seed_from_u64(seed)`.
-pub fn estimate_rows<Fill, G>(samples: usize, seed: u64, m: usize, fill_row: Fill, g: G) -> Estimate
-where
-    Fill: FnMut(&mut ChaCha8Rng, ArrayViewMut1<f64>),
-    G: FnMut(&[f64]) -> f64,
-{
-    estimate_rows_with_progress(samples, seed, m, fill_row, g, &Silent)
-}
-
-/// [`estimate_rows`], advancing `progress` by the rows of each block as it is done (it
-/// does not call `set_total`: the caller knows the whole computation's size). Memory
-/// is one block, `min(samples, BLOCK_ROWS) x m` values, whatever `samples` is.
-pub fn estimate_rows_with_progress<Fill, G>(
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it), advancing
+/// it by the rows of each block as it is done (it does not call `set_total`: the caller
+/// knows the whole computation's size). Memory is one block, `min(samples, BLOCK_ROWS) x m`
+/// values, whatever `samples` is.
+pub fn estimate_rows<Fill, G>(
     samples: usize,
     seed: u64,
     m: usize,
@@ -177,21 +171,11 @@ pub fn block_bytes(samples: usize, m: usize) -> u64 {
 
 /// Estimates `E[g(X)]` for a statistic of one draw from the generator (for quantities
 /// that are not a function of a fixed-width row, such as a policy sample and its noise).
-pub fn estimate<G>(samples: usize, seed: u64, g: G) -> Estimate
-where
-    G: FnMut(&mut ChaCha8Rng) -> f64,
-{
-    estimate_with_progress(samples, seed, g, &Silent)
-}
-
-/// [`estimate`], advancing `progress` every [`BLOCK_ROWS`] draws (without `set_total`,
-/// as [`estimate_rows_with_progress`]). It allocates nothing.
-pub fn estimate_with_progress<G>(
-    samples: usize,
-    seed: u64,
-    mut g: G,
-    progress: &dyn Progress,
-) -> Estimate
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it), advancing
+/// it every [`BLOCK_ROWS`] draws (without `set_total`, as [`estimate_rows`]).
+/// It allocates nothing.
+pub fn estimate<G>(samples: usize, seed: u64, mut g: G, progress: &dyn Progress) -> Estimate
 where
     G: FnMut(&mut ChaCha8Rng) -> f64,
 {
@@ -236,9 +220,9 @@ mod tests {
         let f = |rng: &mut ChaCha8Rng, mut row: ArrayViewMut1<f64>| {
             fill_uniform(rng, row.as_slice_mut().unwrap(), 1.0)
         };
-        let a = estimate_rows(10_000, 7, 3, f, |r| r[0]);
-        let b = estimate_rows(10_000, 7, 3, f, |r| r[0]);
-        let c = estimate_rows(10_000, 8, 3, f, |r| r[0]);
+        let a = estimate_rows(10_000, 7, 3, f, |r| r[0], &crate::progress::Silent);
+        let b = estimate_rows(10_000, 7, 3, f, |r| r[0], &crate::progress::Silent);
+        let c = estimate_rows(10_000, 8, 3, f, |r| r[0], &crate::progress::Silent);
         assert_eq!(a, b);
         assert_ne!(a.mean, c.mean);
     }
@@ -247,7 +231,7 @@ mod tests {
     #[test]
     fn standard_error_matches_theory() {
         const N: usize = 100_000;
-        let e = estimate(N, 1, |rng| rng.gen::<f64>());
+        let e = estimate(N, 1, |rng| rng.gen::<f64>(), &crate::progress::Silent);
         let se = (1.0 / 12.0 / N as f64).sqrt();
         assert!(
             (e.std_err / se - 1.0).abs() < 0.01,
@@ -270,10 +254,16 @@ mod tests {
         let f = |rng: &mut ChaCha8Rng, mut row: ArrayViewMut1<f64>| {
             fill_uniform(rng, row.as_slice_mut().unwrap(), 1.0)
         };
-        let a = estimate_rows_with_progress(n, 7, 3, f, |r| r[0], &rec);
-        let b = estimate_with_progress(n, 7, |rng| rng.gen::<f64>(), &rec);
-        assert_eq!(a, estimate_rows(n, 7, 3, f, |r| r[0]));
-        assert_eq!(b, estimate(n, 7, |rng| rng.gen::<f64>()));
+        let a = estimate_rows(n, 7, 3, f, |r| r[0], &rec);
+        let b = estimate(n, 7, |rng| rng.gen::<f64>(), &rec);
+        assert_eq!(
+            a,
+            estimate_rows(n, 7, 3, f, |r| r[0], &crate::progress::Silent)
+        );
+        assert_eq!(
+            b,
+            estimate(n, 7, |rng| rng.gen::<f64>(), &crate::progress::Silent)
+        );
         assert_eq!(rec.counts(), vec![(2 * n as u64, 2 * n as u64, 6)]);
         assert_eq!(block_bytes(n, 3), (BLOCK_ROWS * 3 * 8) as u64);
         assert_eq!(block_bytes(10, 3), 240);
@@ -282,7 +272,7 @@ mod tests {
     // A constant statistic has zero standard error and an interval of width zero.
     #[test]
     fn constant_statistic() {
-        let e = estimate(1000, 3, |_| 2.5);
+        let e = estimate(1000, 3, |_| 2.5, &crate::progress::Silent);
         assert_eq!(e.mean, 2.5);
         assert_eq!(e.std_err, 0.0);
         assert!(e.agrees_with(2.5, 0.99, 0.0));

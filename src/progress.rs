@@ -7,8 +7,8 @@
 //! advances of one count sum to its total. A computation in several stages starts a new
 //! count with another `set_total`, and may name the stage with [`Progress::stage`].
 //! Loops call `advance` every few thousand units at most, so the hook costs nothing
-//! measurable; [`Silent`] ignores everything and is what the functions without a
-//! `_with_progress` suffix pass.
+//! measurable. Every long loop takes one (`progress: &dyn Progress`); [`Silent`]
+//! ignores everything, for callers that draw nothing.
 
 /// Receives the progress of a long computation. Implementations use interior
 /// mutability (the loops hold only `&dyn Progress`) and must be `Sync`, so that a

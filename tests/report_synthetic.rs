@@ -80,7 +80,7 @@ fn tables_curves_and_statistics_match_hand_computation() {
     let inv = scan::inventory(&[a, b]).unwrap();
     assert_eq!(inv.runs.len(), 10);
     assert_eq!(inv.missing, vec!["opac/T9/seed-0"]);
-    let r = analysis::analyse(inv, options(1)).unwrap();
+    let r = analysis::analyse(inv, options(1), &opac::progress::Silent).unwrap();
     assert_eq!(r.tasks, vec!["T1", "T2"]);
 
     // Tables 1-3: the maximum of the across-seed mean, and the std at that step.
@@ -189,13 +189,13 @@ fn progress_counts_every_bootstrap_resample() {
     run(&a, "b", "T2", 5, &[4.0, 8.0, 16.0], true);
     let count = Count::default();
     let inv = || scan::inventory(&[a.clone(), b.clone()]).unwrap();
-    let r = analysis::analyse_with_progress(inv(), options(1), &count).unwrap();
+    let r = analysis::analyse(inv(), options(1), &count).unwrap();
     assert_eq!(r.final_iqm.len(), 4);
     assert_eq!(r.improvements.len(), 3);
     let total = (4 + 3) * BOOTSTRAP_REPS as u64;
     assert_eq!(*count.totals.lock().unwrap(), vec![total]);
     assert_eq!(count.done.load(std::sync::atomic::Ordering::Relaxed), total);
-    let plain = analysis::analyse(inv(), options(1)).unwrap();
+    let plain = analysis::analyse(inv(), options(1), &opac::progress::Silent).unwrap();
     assert_eq!(plain.final_iqm, r.final_iqm);
     assert_eq!(plain.improvements, r.improvements);
 }
@@ -204,7 +204,12 @@ fn progress_counts_every_bootstrap_resample() {
 fn smoothing_changes_the_curves_not_the_tables() {
     let s = Scratch::new("report-smooth");
     let (a, b) = synthetic(s.path());
-    let r = analysis::analyse(scan::inventory(&[a, b]).unwrap(), options(2)).unwrap();
+    let r = analysis::analyse(
+        scan::inventory(&[a, b]).unwrap(),
+        options(2),
+        &opac::progress::Silent,
+    )
+    .unwrap();
     // Seed curves of b/T1 smoothed over 2: (0, 1, 6), (0, 2, 3), (0, 0, 3).
     let c = &r.curves[&("T1".to_string(), "b".to_string())];
     assert_abs_diff_eq!(c.mean[1], 1.0, epsilon = 1e-12);

@@ -89,7 +89,10 @@ fn clearly_above(a: &Summary, b: &Summary) -> bool {
 #[test]
 fn bias_ordering_on_the_maximization_bias_mdp() {
     let mdp = FiniteMdp::max_bias(10, 0.99).unwrap();
-    let q_star = mdp.value_iteration(1e-10).unwrap().q;
+    let q_star = mdp
+        .value_iteration(1e-10, &opac::progress::Silent)
+        .unwrap()
+        .q;
     let learners = vec![
         LearnerKind::QLearning,
         LearnerKind::DoubleQ,
@@ -112,7 +115,7 @@ fn bias_ordering_on_the_maximization_bias_mdp() {
             tadd_beta: 0.95,
         },
     };
-    let (_, traces) = run_experiment(&mdp, &q_star, &cfg).unwrap();
+    let (_, traces) = run_experiment(&mdp, &q_star, &cfg, &opac::progress::Silent).unwrap();
     let s: Vec<Summary> = traces
         .iter()
         .map(|t| summarize(t, q_star[[MAX_BIAS_A, MAX_BIAS_LEFT]]))

@@ -50,10 +50,21 @@ fn clipped_triple_q_converges_to_q_star_and_its_tables_merge() {
     let rm = Schedule::robbins_monro(0.8).unwrap();
     for seed in MDP_SEEDS {
         let mdp = mdp(seed);
-        let q_star = mdp.value_iteration(1e-10).unwrap().q;
+        let q_star = mdp
+            .value_iteration(1e-10, &opac::progress::Silent)
+            .unwrap()
+            .q;
         let cfg = config(LearnerKind::ClippedTripleQ, rm.clone(), seed);
         for k in 0..RUNS_PER_MDP {
-            let trace = run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQ, &cfg, k).unwrap();
+            let trace = run_learner(
+                &mdp,
+                &q_star,
+                LearnerKind::ClippedTripleQ,
+                &cfg,
+                k,
+                &opac::progress::Silent,
+            )
+            .unwrap();
             let first = trace.points.first().unwrap();
             let last = trace.points.last().unwrap();
             assert_eq!(last.step, STEPS);
@@ -85,11 +96,21 @@ fn clipped_triple_q_one_table_converges_more_slowly() {
     let rm = Schedule::robbins_monro(0.8).unwrap();
     let seed = MDP_SEEDS[0];
     let mdp = mdp(seed);
-    let q_star = mdp.value_iteration(1e-10).unwrap().q;
+    let q_star = mdp
+        .value_iteration(1e-10, &opac::progress::Silent)
+        .unwrap()
+        .q;
     let cfg = config(LearnerKind::ClippedTripleQOneTable, rm, seed);
     for k in 0..RUNS_PER_MDP {
-        let trace =
-            run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQOneTable, &cfg, k).unwrap();
+        let trace = run_learner(
+            &mdp,
+            &q_star,
+            LearnerKind::ClippedTripleQOneTable,
+            &cfg,
+            k,
+            &opac::progress::Silent,
+        )
+        .unwrap();
         let first = trace.points.first().unwrap();
         let last = trace.points.last().unwrap();
         assert!(
@@ -114,13 +135,24 @@ fn constant_step_size_does_not_converge() {
     let constant = Schedule::constant(0.1).unwrap();
     for seed in MDP_SEEDS {
         let mdp = mdp(seed);
-        let q_star = mdp.value_iteration(1e-10).unwrap().q;
+        let q_star = mdp
+            .value_iteration(1e-10, &opac::progress::Silent)
+            .unwrap()
+            .q;
         let cfg = ExperimentConfig {
             steps: STEPS / 4,
             ..config(LearnerKind::ClippedTripleQ, constant.clone(), seed)
         };
         for k in 0..RUNS_PER_MDP {
-            let trace = run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQ, &cfg, k).unwrap();
+            let trace = run_learner(
+                &mdp,
+                &q_star,
+                LearnerKind::ClippedTripleQ,
+                &cfg,
+                k,
+                &opac::progress::Silent,
+            )
+            .unwrap();
             let last = trace.points.last().unwrap();
             assert!(
                 last.inf_error > TOLERANCE,

@@ -74,7 +74,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<()> {
     }
     let bar = Bar::stderr("resamples");
     bar.stage("bootstrap intervals");
-    let report = analysis::analyse_with_progress(inventory, options, &bar)?;
+    let report = analysis::analyse(inventory, options, &bar)?;
     bar.finish();
     let written = write::write(&report, &args.out)?;
     for gap in analysis::gaps(&report) {

@@ -12,7 +12,7 @@
 
 use crate::cli::progress::Bar;
 use crate::progress::Progress;
-use crate::tabular::experiment::run_experiment_with_progress;
+use crate::tabular::experiment::run_experiment;
 use crate::tabular::experiment::{describe_mdp, write_figures};
 use crate::tabular::mdp::SOLVER_TOLERANCE;
 use crate::tabular::{
@@ -222,10 +222,10 @@ pub fn run(args: TabularArgs) -> anyhow::Result<()> {
     solving.stage("drawing the MDP");
     let mdp = mdp(&args)?;
     solving.stage("value iteration for Q*");
-    let q_star = mdp.value_iteration_with_progress(SOLVER_TOLERANCE, &solving)?;
+    let q_star = mdp.value_iteration(SOLVER_TOLERANCE, &solving)?;
     solving.clear();
     let bar = Bar::stderr("updates");
-    let (report, _) = run_experiment_with_progress(&mdp, &q_star.q, &config, &bar)?;
+    let (report, _) = run_experiment(&mdp, &q_star.q, &config, &bar)?;
     bar.finish();
     let subtitle = format!(
         "{} MDP, {} seeds",

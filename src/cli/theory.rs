@@ -4,8 +4,8 @@
 use crate::cli::progress::Bar;
 use crate::plot::{line_chart, Chart, Series};
 use crate::theory::claims::{
-    all_claims_with_progress, memory_needed, row_level, CheckedConfig, ClaimRow, TheoryConfig,
-    Verdict, FAMILY_ALPHA,
+    all_claims, memory_needed, row_level, CheckedConfig, ClaimRow, TheoryConfig, Verdict,
+    FAMILY_ALPHA,
 };
 use crate::theory::fig1::{fig1a_series, population_violation_probability};
 use crate::theory::order_stats::ErrorLaw;
@@ -100,7 +100,7 @@ pub fn run(args: TheoryArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     let bar = Bar::stderr("samples");
-    let rows = all_claims_with_progress(&cfg, &bar);
+    let rows = all_claims(&cfg, &bar);
     bar.finish();
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);

@@ -9,7 +9,7 @@
 //! linear interpolation between order statistics, and the bootstrap resamples the runs of
 //! each task (stratum) with replacement, independently per task and per algorithm.
 
-use crate::progress::{Progress, Silent};
+use crate::progress::Progress;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -276,13 +276,11 @@ impl Bootstrap {
     /// The IQM of all runs of all tasks, with an interval from resampling each task's
     /// runs with replacement (`rliable`'s `StratifiedBootstrap`). One task is a plain
     /// bootstrap of its runs.
-    pub fn iqm(&self, strata: &[Vec<f64>]) -> Result<Interval, StatsError> {
-        self.iqm_with_progress(strata, &Silent)
-    }
-
-    /// [`Bootstrap::iqm`], advancing `progress` by the resamples drawn ([`Bootstrap::reps`]
-    /// in all, every [`PROGRESS_EVERY`]; no `set_total`).
-    pub fn iqm_with_progress(
+    ///
+    /// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it),
+    /// advancing it by the resamples drawn ([`Bootstrap::reps`] in all, every
+    /// [`PROGRESS_EVERY`]; no `set_total`).
+    pub fn iqm(
         &self,
         strata: &[Vec<f64>],
         progress: &dyn Progress,
@@ -309,13 +307,11 @@ impl Bootstrap {
     /// The probability of improvement of X over Y averaged over tasks, with an interval
     /// from resampling the runs of X and of Y on each task independently (`rliable`'s
     /// `StratifiedIndependentBootstrap`).
-    pub fn prob_improvement(&self, x: &[Vec<f64>], y: &[Vec<f64>]) -> Result<Interval, StatsError> {
-        self.prob_improvement_with_progress(x, y, &Silent)
-    }
-
-    /// [`Bootstrap::prob_improvement`], advancing `progress` by the resamples drawn
-    /// ([`Bootstrap::reps`] in all, every [`PROGRESS_EVERY`]; no `set_total`).
-    pub fn prob_improvement_with_progress(
+    ///
+    /// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it),
+    /// advancing it by the resamples drawn ([`Bootstrap::reps`] in all, every
+    /// [`PROGRESS_EVERY`]; no `set_total`).
+    pub fn prob_improvement(
         &self,
         x: &[Vec<f64>],
         y: &[Vec<f64>],
@@ -494,15 +490,23 @@ mod tests {
     fn bootstrap_is_reproducible_and_degenerate_samples_give_points() {
         let b = Bootstrap::new(500, 0.95, 7).unwrap();
         let strata = vec![vec![1.0, 5.0, 2.0, 8.0, 3.0]];
-        assert_eq!(b.iqm(&strata).unwrap(), b.iqm(&strata).unwrap());
+        assert_eq!(
+            b.iqm(&strata, &crate::progress::Silent).unwrap(),
+            b.iqm(&strata, &crate::progress::Silent).unwrap()
+        );
         let flat = vec![vec![4.0; 5]];
-        let i = b.iqm(&flat).unwrap();
+        let i = b.iqm(&flat, &crate::progress::Silent).unwrap();
         assert_eq!((i.estimate, i.low, i.high), (4.0, 4.0, 4.0));
-        let same = b.prob_improvement(&flat, &flat).unwrap();
+        let same = b
+            .prob_improvement(&flat, &flat, &crate::progress::Silent)
+            .unwrap();
         assert_eq!((same.estimate, same.low, same.high), (0.5, 0.5, 0.5));
         assert_eq!(Bootstrap::new(0, 0.95, 0), Err(StatsError::ZeroReps));
         assert_eq!(Bootstrap::new(10, 1.0, 0), Err(StatsError::Confidence(1.0)));
-        assert_eq!(b.iqm(&[vec![]]), Err(StatsError::EmptyStratum(0)));
+        assert_eq!(
+            b.iqm(&[vec![]], &crate::progress::Silent),
+            Err(StatsError::EmptyStratum(0))
+        );
     }
 
     // Every resample is counted once, whether or not the resamples fill the last
@@ -516,12 +520,14 @@ mod tests {
             let b = Bootstrap::new(reps, 0.95, 7).unwrap();
             let rec = Recorder::default();
             rec.set_total(2 * reps as u64);
-            let i = b.iqm_with_progress(&strata, &rec).unwrap();
-            let p = b
-                .prob_improvement_with_progress(&strata, &other, &rec)
-                .unwrap();
-            assert_eq!(i, b.iqm(&strata).unwrap());
-            assert_eq!(p, b.prob_improvement(&strata, &other).unwrap());
+            let i = b.iqm(&strata, &rec).unwrap();
+            let p = b.prob_improvement(&strata, &other, &rec).unwrap();
+            assert_eq!(i, b.iqm(&strata, &crate::progress::Silent).unwrap());
+            assert_eq!(
+                p,
+                b.prob_improvement(&strata, &other, &crate::progress::Silent)
+                    .unwrap()
+            );
             let counts = rec.counts();
             assert_eq!(counts.len(), 1);
             assert_eq!(counts[0].0, counts[0].1, "{reps} resamples");
@@ -572,7 +578,7 @@ mod tests {
         for r in 0..COVERAGE_REPLICATIONS {
             let sample: Vec<f64> = (0..COVERAGE_N).map(|_| normal.sample(&mut rng)).collect();
             let b = Bootstrap::new(COVERAGE_REPS, COVERAGE_CONFIDENCE, r as u64).unwrap();
-            let i = b.iqm(&[sample]).unwrap();
+            let i = b.iqm(&[sample], &crate::progress::Silent).unwrap();
             assert!(i.low <= i.estimate && i.estimate <= i.high);
             if i.low <= 10.0 && 10.0 <= i.high {
                 covered += 1;
@@ -599,10 +605,14 @@ mod tests {
         let b = Bootstrap::new(2000, 0.95, SEED).unwrap();
         let x = vec![draw(0.0), draw(0.0)];
         let y = vec![draw(0.0), draw(0.0)];
-        let same = b.prob_improvement(&x, &y).unwrap();
+        let same = b
+            .prob_improvement(&x, &y, &crate::progress::Silent)
+            .unwrap();
         assert!(same.low < 0.5 && 0.5 < same.high, "{same:?}");
         let better = vec![draw(4.0), draw(4.0)];
-        let far = b.prob_improvement(&better, &y).unwrap();
+        let far = b
+            .prob_improvement(&better, &y, &crate::progress::Silent)
+            .unwrap();
         assert!(far.low > 0.9, "{far:?}");
     }
 }

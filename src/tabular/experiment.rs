@@ -11,7 +11,7 @@ use super::common::{rng_for, TabularError};
 use super::learner::{make_learner, LearnerKind, LearnerParams, Schedule, Tables, Transition};
 use super::mdp::{FiniteMdp, MdpKind, MAX_BIAS_A, MAX_BIAS_LEFT};
 use crate::plot::{line_chart, Chart, PlotError, Series};
-use crate::progress::{Progress, Silent};
+use crate::progress::Progress;
 use crate::resources::{mul, sum};
 use ndarray::{Array2, Zip};
 use serde::Serialize;
@@ -202,26 +202,18 @@ fn measure(tables: &Tables, q_star: &Array2<f64>, valid: &Array2<bool>, step: us
     }
 }
 
-/// Run `k` of learner `kind`: `steps` environment steps from a start state, an update
-/// after each, a new episode (from a start state) after each terminal state.
-/// Uses `config`'s steps, checkpoints, parameters and base seed (not its learner list).
-pub fn run_learner(
-    mdp: &FiniteMdp,
-    q_star: &Array2<f64>,
-    kind: LearnerKind,
-    config: &ExperimentConfig,
-    k: usize,
-) -> Result<RunTrace, TabularError> {
-    run_learner_with_progress(mdp, q_star, kind, config, k, &Silent)
-}
-
 /// Steps between two advances of the progress hook: often enough for a bar to move
 /// many times a second, rarely enough to cost nothing.
 const PROGRESS_EVERY: usize = 1 << 14;
 
-/// [`run_learner`], advancing `progress` by the updates made (every
-/// 16384 steps and at the end, `config.steps` in all; no `set_total`).
-pub fn run_learner_with_progress(
+/// Run `k` of learner `kind`: `steps` environment steps from a start state, an update
+/// after each, a new episode (from a start state) after each terminal state.
+/// Uses `config`'s steps, checkpoints, parameters and base seed (not its learner list).
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it), advancing
+/// it by the updates made (every 16384 steps and at the end, `config.steps` in all; no
+/// `set_total`).
+pub fn run_learner(
     mdp: &FiniteMdp,
     q_star: &Array2<f64>,
     kind: LearnerKind,
@@ -447,17 +439,10 @@ pub fn describe_mdp(mdp: &FiniteMdp) -> serde_json::Value {
 
 /// Runs every learner of `config` for `config.seeds` runs on `mdp` against `q_star`.
 /// Returns the report and the raw traces (per learner, per seed).
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it), reporting
+/// a total of learners x seeds x steps updates and advancing it as they are made.
 pub fn run_experiment(
-    mdp: &FiniteMdp,
-    q_star: &Array2<f64>,
-    config: &ExperimentConfig,
-) -> Result<(ExperimentReport, Vec<Vec<RunTrace>>), TabularError> {
-    run_experiment_with_progress(mdp, q_star, config, &Silent)
-}
-
-/// [`run_experiment`], reporting to `progress` a total of learners x seeds x steps
-/// updates and advancing it as they are made.
-pub fn run_experiment_with_progress(
     mdp: &FiniteMdp,
     q_star: &Array2<f64>,
     config: &ExperimentConfig,
@@ -470,7 +455,7 @@ pub fn run_experiment_with_progress(
     let mut learners = Vec::with_capacity(config.learners.len());
     for &kind in &config.learners {
         let traces = (0..config.seeds)
-            .map(|k| run_learner_with_progress(mdp, q_star, kind, config, k, progress))
+            .map(|k| run_learner(mdp, q_star, kind, config, k, progress))
             .collect::<Result<Vec<_>, _>>()?;
         learners.push(summarize(kind, &traces, mdp, q_star));
         all.push(traces);
@@ -707,18 +692,21 @@ mod tests {
     #[test]
     fn progress_counts_every_update_once() {
         let mdp = FiniteMdp::random(4, 2, 0.9, 1.0, 1.0, 1).unwrap();
-        let q = mdp.value_iteration(SOLVER_TOLERANCE).unwrap().q;
+        let q = mdp
+            .value_iteration(SOLVER_TOLERANCE, &crate::progress::Silent)
+            .unwrap()
+            .q;
         for steps in [2 * PROGRESS_EVERY, 2 * PROGRESS_EVERY + 3, 5] {
             let cfg = config(steps, 2, 4);
             let rec = Recorder::default();
-            let (hooked, _) = run_experiment_with_progress(&mdp, &q, &cfg, &rec).unwrap();
+            let (hooked, _) = run_experiment(&mdp, &q, &cfg, &rec).unwrap();
             let total = (2 * 2 * steps) as u64;
             let counts = rec.counts();
             assert_eq!(counts.len(), 1, "{steps} steps");
             assert_eq!((counts[0].0, counts[0].1), (total, total), "{steps} steps");
             // Never more than an interval between two advances.
             assert!(counts[0].2 >= 4 * steps.div_ceil(PROGRESS_EVERY));
-            let (plain, _) = run_experiment(&mdp, &q, &cfg).unwrap();
+            let (plain, _) = run_experiment(&mdp, &q, &cfg, &crate::progress::Silent).unwrap();
             assert_eq!(
                 serde_json::to_string(&plain).unwrap(),
                 serde_json::to_string(&hooked).unwrap()
@@ -733,15 +721,18 @@ mod tests {
         for (seed, gamma) in [(0, 0.0), (1, 0.5), (2, 0.9), (3, 0.99)] {
             let mdp = FiniteMdp::random(6, 3, gamma, 0.5, 1.0, seed).unwrap();
             let rec = Recorder::default();
-            let sol = mdp
-                .value_iteration_with_progress(SOLVER_TOLERANCE, &rec)
-                .unwrap();
+            let sol = mdp.value_iteration(SOLVER_TOLERANCE, &rec).unwrap();
             let counts = rec.counts();
             assert_eq!(counts.len(), 1);
             let (total, advanced, _) = counts[0];
             assert_eq!(advanced, total, "gamma {gamma}");
             assert!(sol.iterations as u64 <= total, "gamma {gamma}: {sol:?}");
-            assert_eq!(sol.q, mdp.value_iteration(SOLVER_TOLERANCE).unwrap().q);
+            assert_eq!(
+                sol.q,
+                mdp.value_iteration(SOLVER_TOLERANCE, &crate::progress::Silent)
+                    .unwrap()
+                    .q
+            );
         }
     }
 

@@ -131,7 +131,7 @@ impl FiniteMdp {
     /// assert_eq!((mdp.n_states(), mdp.n_actions()), (2, 2));
     ///
     /// // Q*(0, end) = 1, Q*(0, stay) = 0.9 * 1, Q*(terminal, .) = 0.
-    /// let q = mdp.value_iteration(1e-12)?.q;
+    /// let q = mdp.value_iteration(1e-12, &Silent)?.q;
     /// assert!((q[[0, 0]] - 1.0).abs() < 1e-9);
     /// assert!((q[[0, 1]] - 0.9).abs() < 1e-9);
     /// assert_eq!(q[[1, 0]], 0.0);
@@ -526,14 +526,12 @@ impl FiniteMdp {
     }
 
     /// `Q*` by value iteration, to within `tol` in the sup norm.
-    pub fn value_iteration(&self, tol: f64) -> Result<Solution, TabularError> {
-        self.iterate(None, tol, &Silent)
-    }
-
-    /// [`FiniteMdp::value_iteration`], reporting its backups to `progress`: a total
-    /// bounded from the rewards and `gamma` (at most the solver's iteration limit), one
-    /// advance per backup, the rest of the total at convergence.
-    pub fn value_iteration_with_progress(
+    ///
+    /// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it),
+    /// reporting its backups: a total bounded from the rewards and `gamma` (at most the
+    /// solver's iteration limit), one advance per backup, the rest of the total at
+    /// convergence.
+    pub fn value_iteration(
         &self,
         tol: f64,
         progress: &dyn Progress,
@@ -682,9 +680,7 @@ mod tests {
     #[test]
     fn value_iteration_stops_at_the_first_backup_its_bound_allows() {
         let progress = Recorder::default();
-        let solution = self_loop(0.9)
-            .value_iteration_with_progress(1e-3, &progress)
-            .unwrap();
+        let solution = self_loop(0.9).value_iteration(1e-3, &progress).unwrap();
         assert_eq!(solution.iterations, 88);
         let error = (solution.q[[0, 0]] - 10.0).abs();
         assert!((9.3e-4..=1e-3).contains(&error), "{error}");
@@ -694,9 +690,7 @@ mod tests {
         let mut three = self_loop(0.9);
         three.reward_mean.fill(3.0);
         let progress = Recorder::default();
-        let solution = three
-            .value_iteration_with_progress(1e-3, &progress)
-            .unwrap();
+        let solution = three.value_iteration(1e-3, &progress).unwrap();
         assert_eq!(solution.iterations, 98);
         assert!((solution.q[[0, 0]] - 30.0).abs() <= 1e-3);
         assert_eq!(progress.counts(), vec![(98, 98, 99)]);
@@ -704,7 +698,7 @@ mod tests {
         let mut zero = self_loop(0.9);
         zero.reward_mean.fill(0.0);
         let progress = Recorder::default();
-        let solution = zero.value_iteration_with_progress(1e-3, &progress).unwrap();
+        let solution = zero.value_iteration(1e-3, &progress).unwrap();
         assert_eq!(solution.iterations, 1);
         assert_eq!(progress.counts(), vec![(1, 1, 2)]);
     }
@@ -721,7 +715,7 @@ mod tests {
             StartState::Uniform,
         )
         .unwrap();
-        let q = mdp.value_iteration(1e-12).unwrap().q;
+        let q = mdp.value_iteration(1e-12, &Silent).unwrap().q;
         assert_eq!(q.row(1).to_vec(), vec![0.0, 0.0]);
         // Q(0, a) = 1 + 0.5 (0.5 V(0) + 0.5 * 0) with V(0) = Q(0, a): 4/3.
         assert!((q[[0, 0]] - 4.0 / 3.0).abs() < 1e-11, "{q}");

@@ -33,10 +33,8 @@ use super::rule_bias::{
     min_bias, min_bias_for_law, mst_bias_for_law, mst_bias_from_order_stats, thm2_mst,
 };
 use super::{ErrorModel, ParamError, PolicyModel, TaddModel};
-use crate::montecarlo::{
-    block_bytes, estimate_rows_with_progress, estimate_with_progress, fill_uniform, Estimate,
-};
-use crate::progress::{Progress, Silent};
+use crate::montecarlo::{block_bytes, estimate, estimate_rows, fill_uniform, Estimate};
+use crate::progress::Progress;
 use crate::targets::{min_unchecked, mst_unchecked, tadd_unchecked};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -414,7 +412,7 @@ impl Ctx<'_> {
         };
         self.progress.stage(claim);
         let seed = self.seed(claim, params);
-        estimate_rows_with_progress(self.cfg.samples, seed, m, fill, g, self.progress)
+        estimate_rows(self.cfg.samples, seed, m, fill, g, self.progress)
     }
 
     fn draws(
@@ -425,19 +423,17 @@ impl Ctx<'_> {
     ) -> Estimate {
         self.progress.stage(claim);
         let seed = self.seed(claim, params);
-        estimate_with_progress(self.cfg.samples, seed, g, self.progress)
+        estimate(self.cfg.samples, seed, g, self.progress)
     }
 }
 
 /// Every claim for the given parameters, with verdicts at the per-row level of
 /// [`row_level`] for the table's size.
-pub fn all_claims(cfg: &CheckedConfig) -> Vec<ClaimRow> {
-    all_claims_with_progress(cfg, &Silent)
-}
-
-/// [`all_claims`], reporting to `progress` a total of
-/// [`estimate_count`]`(m_max) * samples` draws and advancing it every few thousand.
-pub fn all_claims_with_progress(cfg: &CheckedConfig, progress: &dyn Progress) -> Vec<ClaimRow> {
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it), reporting
+/// a total of [`estimate_count`]`(m_max) * samples` draws and advancing it every few
+/// thousand.
+pub fn all_claims(cfg: &CheckedConfig, progress: &dyn Progress) -> Vec<ClaimRow> {
     let draws = crate::resources::mul(estimate_count(cfg.m_max) as u64, cfg.samples as u64);
     progress.set_total(draws);
     let mut ctx = Ctx {
@@ -837,7 +833,7 @@ mod tests {
         for m_max in [2, 3, 10] {
             let cfg = config(m_max, 150);
             let rec = Recorder::default();
-            let rows = all_claims_with_progress(&cfg, &rec);
+            let rows = all_claims(&cfg, &rec);
             let total = (estimate_count(m_max) * 150) as u64;
             let counts = rec.counts();
             assert_eq!(counts.len(), 1, "M = {m_max}");
@@ -850,7 +846,10 @@ mod tests {
                 .filter(|c| matches!(c, Call::Stage(_)))
                 .count();
             assert_eq!(stages, estimate_count(m_max));
-            let plain: Vec<f64> = all_claims(&cfg).iter().map(|r| r.mc_mean).collect();
+            let plain: Vec<f64> = all_claims(&cfg, &crate::progress::Silent)
+                .iter()
+                .map(|r| r.mc_mean)
+                .collect();
             let hooked: Vec<f64> = rows.iter().map(|r| r.mc_mean).collect();
             assert_eq!(plain, hooked);
         }

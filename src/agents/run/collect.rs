@@ -211,30 +211,25 @@ impl Collector {
     }
 }
 
-/// Undiscounted returns of the deterministic policy over `episodes` episodes seeded by
-/// [`eval_seed`] (Sec. 8.1: the mean action, no noise).
-pub fn evaluate(
-    engine: &Engine,
-    env: &mut dyn Env,
-    episodes: usize,
-    seed: u64,
-) -> Result<EvalStats, EnvError> {
-    evaluate_with_progress(engine, env, episodes, seed, &mut || {})
-}
-
 /// Bytes [`evaluate`] holds for `episodes` episodes: their returns.
 pub fn evaluate_memory(episodes: usize) -> u64 {
     crate::resources::mul(episodes as u64, 8)
 }
 
-/// [`evaluate`], calling `episode_done` after each episode (for a progress bar).
-pub fn evaluate_with_progress(
+/// Undiscounted returns of the deterministic policy over `episodes` episodes seeded by
+/// [`eval_seed`] (Sec. 8.1: the mean action, no noise).
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it): a total
+/// of `episodes`, advanced by one as each ends.
+pub fn evaluate(
     engine: &Engine,
     env: &mut dyn Env,
     episodes: usize,
     seed: u64,
-    episode_done: &mut dyn FnMut(),
+    progress: &dyn crate::progress::Progress,
 ) -> Result<EvalStats, EnvError> {
+    progress.set_total(episodes as u64);
+
     let mut obs = vec![0.0; env.spec().obs_dim];
     let mut returns = Vec::with_capacity(episodes);
     for i in 0..episodes {
@@ -249,7 +244,7 @@ pub fn evaluate_with_progress(
             }
         }
         returns.push(ret);
-        episode_done();
+        progress.advance(1);
     }
     let n = returns.len() as f64;
     let mean = returns.iter().sum::<f64>() / n;

@@ -12,8 +12,7 @@ use crate::agents::engine::{Engine, EngineError, Metrics, PhaseTimes};
 use crate::agents::replay::{Batch, ReplayBuffer};
 use crate::agents::run::checkpoint::{self, CheckpointError};
 use crate::agents::run::collect::{
-    evaluate, evaluate_with_progress, splitmix, Behaviour, CollectTimes, Collector, CollectorState,
-    EpisodeEnd,
+    evaluate, splitmix, Behaviour, CollectTimes, Collector, CollectorState, EpisodeEnd,
 };
 use crate::agents::run::observe::{ObserveError, Observer};
 use crate::config::{EvalStats, PolicyKind, RunConfig};
@@ -615,6 +614,7 @@ impl Trainer {
                     self.eval_env.as_mut(),
                     self.cfg.eval_episodes,
                     self.cfg.seed,
+                    &crate::progress::Silent,
                 )?;
                 self.append(&[EvalRow::new(step as u64, &e)])?;
                 self.notify(|o| o.eval(step, &e))?;
@@ -727,9 +727,6 @@ pub fn evaluate_run(
     }
     let (cfg, mut env, engine, step) = load_policy(dir, episodes)?;
     let seed = seed.unwrap_or(cfg.seed);
-    progress.set_total(episodes as u64);
-    let stats = evaluate_with_progress(&engine, env.as_mut(), episodes, seed, &mut || {
-        progress.advance(1)
-    })?;
+    let stats = evaluate(&engine, env.as_mut(), episodes, seed, progress)?;
     Ok((step, stats))
 }

@@ -133,14 +133,12 @@ fn eval_curve(run: &Run, smooth: usize) -> Result<Vec<(u64, f64)>, StatsError> {
 }
 
 /// Computes the curves, tables and statistics of the runs found.
-pub fn analyse(inventory: Inventory, options: ReportOptions) -> Result<Report, ReportError> {
-    analyse_with_progress(inventory, options, &crate::progress::Silent)
-}
-
-/// [`analyse`], reporting to `progress` the bootstrap resamples, the work that grows with
-/// `--bootstrap-reps`: a total of [`Bootstrap::reps`](stats::Bootstrap::reps) for every
-/// final-return IQM and every probability of improvement.
-pub fn analyse_with_progress(
+///
+/// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it), reporting
+/// the bootstrap resamples, the work that grows with `--bootstrap-reps`: a total of
+/// [`Bootstrap::reps`](stats::Bootstrap::reps) for every final-return IQM and every
+/// probability of improvement.
+pub fn analyse(
     inventory: Inventory,
     options: ReportOptions,
     progress: &dyn crate::progress::Progress,
@@ -239,7 +237,7 @@ pub fn analyse_with_progress(
         final_iqm.push(FinalIqm {
             iqm: options
                 .bootstrap
-                .iqm_with_progress(std::slice::from_ref(last), progress)?,
+                .iqm(std::slice::from_ref(last), progress)?,
             seeds: last.len(),
             label,
             task,
@@ -260,7 +258,7 @@ pub fn analyse_with_progress(
                 y: y.clone(),
                 task: Some(t.clone()),
                 tasks: one.to_vec(),
-                p: options.bootstrap.prob_improvement_with_progress(
+                p: options.bootstrap.prob_improvement(
                     &scores(x, one),
                     &scores(y, one),
                     progress,
@@ -272,7 +270,7 @@ pub fn analyse_with_progress(
                 x: x.clone(),
                 y: y.clone(),
                 task: None,
-                p: options.bootstrap.prob_improvement_with_progress(
+                p: options.bootstrap.prob_improvement(
                     &scores(x, &common),
                     &scores(y, &common),
                     progress,
