@@ -527,7 +527,7 @@ impl FiniteMdp {
 
     /// `Q*` by value iteration, to within `tol` in the sup norm.
     ///
-    /// Progress goes to `progress` ([`Silent`](crate::progress::Silent) ignores it),
+    /// Progress goes to `progress` ([`Silent`] ignores it),
     /// reporting its backups: a total bounded from the rewards and `gamma` (at most the
     /// solver's iteration limit), one advance per backup, the rest of the total at
     /// convergence.
