@@ -131,7 +131,7 @@ impl FiniteMdp {
     /// assert_eq!((mdp.n_states(), mdp.n_actions()), (2, 2));
     ///
     /// // Q*(0, end) = 1, Q*(0, stay) = 0.9 * 1, Q*(terminal, .) = 0.
-    /// let q = mdp.value_iteration(1e-12, &Silent)?.q;
+    /// let q = mdp.value_iteration(1e-12, &opac::progress::Silent)?.q;
     /// assert!((q[[0, 0]] - 1.0).abs() < 1e-9);
     /// assert!((q[[0, 1]] - 0.9).abs() < 1e-9);
     /// assert_eq!(q[[1, 0]], 0.0);
