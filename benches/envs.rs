@@ -37,7 +37,7 @@ fn bench_tasks(c: &mut Criterion) {
         let mut env = MujocoEnv::new(task).unwrap();
         let mut obs = vec![0.0; task.obs_dim()];
         env.reset(Some(0), &mut obs);
-        let start: PhysState = env.state();
+        let start: PhysState = env.state().unwrap();
         let actions = actions(&env);
 
         let mut bare = BarePhysics::new(task).unwrap();
@@ -87,7 +87,7 @@ fn paired_overhead(task: Task) -> (f64, f64, f64) {
     let mut env = MujocoEnv::new(task).unwrap();
     let mut obs = vec![0.0; task.obs_dim()];
     env.reset(Some(0), &mut obs);
-    let start = env.state();
+    let start = env.state().unwrap();
     let actions = actions(&env);
     let mut bare = BarePhysics::new(task).unwrap();
     let mut bare_min = vec![f64::INFINITY; EPISODE];
@@ -119,7 +119,7 @@ fn paired_overhead(task: Task) -> (f64, f64, f64) {
         }
         // Both integrated the same trajectory, bit for bit.
         assert_eq!(
-            bare.state(),
+            Some(bare.state()),
             env.state(),
             "{}: trajectories differ",
             task.name()

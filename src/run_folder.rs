@@ -358,6 +358,11 @@ pub struct Status {
     /// (empty in folders written before it was recorded).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub trained_by: Vec<Stretch>,
+    /// The steps at which a resume started the interrupted training episode again from
+    /// its reset, because the task saves no physics state ([`crate::envs::Env::state`]);
+    /// empty (and left out) where every resume continued the episode where it stopped.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub episode_restarts: Vec<u64>,
 }
 
 /// A stretch of a run trained by one build of this crate on one machine, from
@@ -913,6 +918,7 @@ mod tests {
             step: 5,
             total_steps: 10,
             trained_by: Vec::new(),
+            episode_restarts: Vec::new(),
         };
         s.write(&dir).unwrap();
         assert_eq!(

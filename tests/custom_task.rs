@@ -85,7 +85,7 @@ fn gymnasiums_recorded_episodes_replay_to_the_last_bit() {
                 (want.terminated, want.truncated),
                 "{at}"
             );
-            let s = env.state();
+            let s = env.state().unwrap();
             assert_eq!([s.qpos[0], s.qvel[0]], want.state, "{at}: state");
             clipped_torques += usize::from(want.action.abs() > 2.0);
             top_speed = top_speed.max(want.state[1].abs());
@@ -108,6 +108,6 @@ fn the_checker_passes_it_and_a_seed_repeats_its_start() {
     a.reset(Some(5), &mut oa);
     b.reset(Some(5), &mut ob);
     assert_eq!((oa, a.state()), (ob, b.state()));
-    let s = a.state();
+    let s = a.state().unwrap();
     assert!(s.qpos[0].abs() <= std::f64::consts::PI && s.qvel[0].abs() <= 1.0);
 }

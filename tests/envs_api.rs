@@ -30,7 +30,7 @@ fn a_restored_state_replays_the_same_steps() {
         let mut obs = vec![0.0; env.spec().obs_dim];
         env.reset(Some(3), &mut obs);
         let action: Vec<f64> = env.spec().act_high.iter().map(|h| 0.2 * h).collect();
-        let saved = env.state();
+        let saved = env.state().unwrap();
         let mut first = Vec::new();
         for _ in 0..5 {
             let step = env.step(&action, &mut obs).unwrap();
@@ -112,7 +112,7 @@ fn gymnasium_reset_noise_scale(task: Task) -> f64 {
 fn reset_noise_has_each_tasks_law_and_scale() {
     for task in Task::ALL {
         let mut env = MujocoEnv::new(task).unwrap();
-        let init = env.state();
+        let init = env.state().unwrap();
         let scale = gymnasium_reset_noise_scale(task);
         assert_eq!(task.reset_noise_scale(), scale, "{task:?}");
         let mut obs = vec![0.0; task.obs_dim()];
@@ -121,7 +121,7 @@ fn reset_noise_has_each_tasks_law_and_scale() {
         // `state()` before the first reset is the model's qpos0 with zero velocity.
         for _ in 0..NOISE_RESETS {
             env.reset(None, &mut obs);
-            let s = env.state();
+            let s = env.state().unwrap();
             pos_dev.extend(s.qpos.iter().zip(&init.qpos).map(|(q, q0)| q - q0));
             vel_dev.extend(s.qvel.iter().zip(&init.qvel).map(|(v, v0)| v - v0));
         }

@@ -98,7 +98,7 @@ fn non_finite_actions_are_refused_and_change_nothing() {
 fn wrong_state_lengths_are_refused_and_change_nothing() {
     for task in TASKS {
         let (mut a, mut b, action) = twins(task);
-        let good = a.state();
+        let good = a.state().unwrap();
         let (nq, nv) = (good.qpos.len(), good.qvel.len());
         let cases = [
             (
@@ -146,7 +146,7 @@ fn wrong_state_lengths_are_refused_and_change_nothing() {
 fn non_finite_states_are_refused_and_change_nothing() {
     for task in TASKS {
         let (mut a, mut b, action) = twins(task);
-        let good = a.state();
+        let good = a.state().unwrap();
         let mut bad_pos = good.clone();
         bad_pos.qpos[1] = f64::NAN;
         let mut bad_vel = good.clone();
@@ -166,10 +166,10 @@ fn step_before_reset_is_refused() {
     for task in TASKS {
         let mut env = make(task).unwrap();
         let action = good_action(env.as_ref());
-        let before = env.state();
+        let before = env.state().unwrap();
         let mut obs = vec![0.0; env.spec().obs_dim];
         assert_eq!(env.step(&action, &mut obs).unwrap_err(), EnvError::NotReset);
-        assert_eq!(env.state(), before);
+        assert_eq!(env.state().unwrap(), before);
         assert_eq!(env.elapsed_steps(), 0);
     }
 }

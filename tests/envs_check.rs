@@ -107,7 +107,7 @@ impl Env for Faulty {
         Ok(s)
     }
 
-    fn state(&self) -> PhysState {
+    fn state(&self) -> Option<PhysState> {
         self.inner.state()
     }
 
@@ -334,4 +334,106 @@ fn a_run_in_memory_writes_nothing_and_tells_a_users_observer_everything() {
         "{} episodes of at most 50 steps",
         h.episodes.len()
     );
+}
+
+/// The toy task with `state`/`set_state` left to the trait's defaults: it saves nothing.
+struct Stateless(PointReach);
+
+impl Env for Stateless {
+    fn spec(&self) -> &EnvSpec {
+        self.0.spec()
+    }
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f64]) {
+        self.0.reset(seed, obs)
+    }
+    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Result<Step, EnvError> {
+        self.0.step(action, obs)
+    }
+    fn elapsed_steps(&self) -> usize {
+        self.0.elapsed_steps()
+    }
+    fn set_elapsed_steps(&mut self, steps: usize) {
+        self.0.set_elapsed_steps(steps)
+    }
+}
+
+fn register_stateless() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        envs::register("StatelessReach-v0", || {
+            Ok(Box::new(Stateless(PointReach::named("StatelessReach-v0"))) as Box<dyn Env>)
+        })
+        .unwrap()
+    });
+}
+
+#[test]
+fn a_task_without_state_refuses_stored_states_and_the_bias_measurement() {
+    register_stateless();
+    let mut env = Stateless(PointReach::named("StatelessReach-v0"));
+    envs::check(&mut env).unwrap();
+    let refused = env.set_state(
+        &PhysState {
+            qpos: vec![0.0; 4],
+            qvel: vec![],
+        },
+        &mut [0.0; 4],
+    );
+    assert!(
+        matches!(refused, Err(EnvError::NoState { .. })),
+        "{refused:?}"
+    );
+    let mut stored = small("StatelessReach-v0", 400);
+    stored.store_states = true;
+    let mut bias = stored.clone();
+    bias.bias = Some(opac::config::BiasConfig::new(200));
+    for (what, cfg) in [("store_states", stored), ("bias", bias)] {
+        let out = tmp(&format!("stateless-{what}"));
+        match Trainer::create(cfg, &out, false) {
+            Err(e @ TrainError::TaskSavesNoState { .. }) => {
+                assert!(e.to_string().contains("saves no physics state"), "{e}")
+            }
+            Err(e) => panic!("{what}: another error: {e}"),
+            Ok(_) => panic!("{what}: a task without state was given stored states"),
+        }
+        assert!(!out.exists(), "{what}: wrote {}", out.display());
+    }
+}
+
+#[test]
+fn a_task_without_state_resumes_by_restarting_the_interrupted_episode_and_says_so() {
+    register_stateless();
+    let out = tmp("stateless-resume");
+    // Stopped at 450, it resumes from the checkpoint of step 300, which holds no physics
+    // state: the episode under way there starts again from its reset.
+    Trainer::create(small("StatelessReach-v0", 900), &out, false)
+        .unwrap()
+        .run(&RunOptions {
+            stop_after: Some(450),
+        })
+        .unwrap();
+    let mut resumed = Trainer::resume(&out).unwrap();
+    assert_eq!(resumed.step(), 300);
+    resumed.run(&RunOptions::default()).unwrap();
+    let status = opac::run_folder::Status::read(&out).unwrap().unwrap();
+    assert_eq!(status.step, 900);
+    assert_eq!(status.episode_restarts, vec![300]);
+    let text = std::fs::read_to_string(out.join(opac::run_folder::STATUS)).unwrap();
+    assert!(text.contains(r#""episode_restarts":[300]"#), "{text}");
+    // A task that saves its state continues its episode: nothing is recorded.
+    let kept = tmp("stateful-resume");
+    Trainer::create(small(opac::envs::toy::NAME, 900), &kept, false)
+        .unwrap()
+        .run(&RunOptions {
+            stop_after: Some(450),
+        })
+        .unwrap();
+    Trainer::resume(&kept)
+        .unwrap()
+        .run(&RunOptions::default())
+        .unwrap();
+    let kept_status = opac::run_folder::Status::read(&kept).unwrap().unwrap();
+    assert!(kept_status.episode_restarts.is_empty());
+    std::fs::remove_dir_all(&out).unwrap();
+    std::fs::remove_dir_all(&kept).unwrap();
 }

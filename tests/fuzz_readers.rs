@@ -1038,6 +1038,7 @@ fn status_json_reads_are_typed_errors_or_correct() {
             host: "node-7".into(),
             from_step: 0,
         }],
+        episode_restarts: vec![12_000],
     };
     written.write(&d.case).unwrap();
     let base = std::fs::read(d.case.join(STATUS)).unwrap();
@@ -1399,7 +1400,7 @@ fn state_json_parses_are_typed_errors_or_correct() {
         ],
         qvel: vec![1e22, -3.0, 2.5e-8, 0.0, 7.0, -1e-5],
     };
-    for written in [env.state(), long] {
+    for written in [env.state().unwrap(), long] {
         let check = |bytes: &[u8], expect: Expect| {
             // The command line reads the file as text: bytes that are not UTF-8 stop there.
             let text = String::from_utf8_lossy(bytes);

@@ -121,11 +121,11 @@ impl Env for Pendulum {
         })
     }
 
-    fn state(&self) -> PhysState {
-        PhysState {
+    fn state(&self) -> Option<PhysState> {
+        Some(PhysState {
             qpos: vec![self.theta],
             qvel: vec![self.theta_dot],
-        }
+        })
     }
 
     fn set_state(&mut self, state: &PhysState, obs: &mut [f64]) -> Result<(), EnvError> {

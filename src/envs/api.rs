@@ -169,6 +169,12 @@ pub enum EnvError {
         /// The Cargo feature that adds it.
         feature: &'static str,
     },
+    /// [`Env::set_state`] of a task that saves no state.
+    #[error("task '{task}' cannot save or restore its physics state")]
+    NoState {
+        /// The task's name.
+        task: String,
+    },
     /// [`crate::envs::register`] refused a name.
     #[error("cannot register task '{name}': {reason}")]
     Registration {
@@ -191,11 +197,23 @@ pub trait Env: Send {
     /// Applies `action` for one environment step and writes the next observation.
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Result<Step, EnvError>;
 
-    /// The current physics state.
-    fn state(&self) -> PhysState;
+    /// The current physics state, where the task can save one; `None` by default. A task
+    /// without one trains, checkpoints and evaluates like any other, but a run resumed
+    /// from a checkpoint starts the interrupted episode again from its reset (and says so
+    /// in `status.json`), and the bias measurement, which restarts rollouts from stored
+    /// states, refuses it.
+    fn state(&self) -> Option<PhysState> {
+        None
+    }
 
-    /// Restores a physics state (as Gymnasium's `set_state`) and writes its observation.
-    fn set_state(&mut self, state: &PhysState, obs: &mut [f64]) -> Result<(), EnvError>;
+    /// Restores a physics state (as Gymnasium's `set_state`) and writes its observation;
+    /// refused with [`EnvError::NoState`] by default.
+    fn set_state(&mut self, state: &PhysState, obs: &mut [f64]) -> Result<(), EnvError> {
+        let _ = (state, obs);
+        Err(EnvError::NoState {
+            task: self.spec().name.clone(),
+        })
+    }
 
     /// Steps taken in the current episode.
     fn elapsed_steps(&self) -> usize;

@@ -260,7 +260,10 @@ fn state_round_trip(
     for t in 1..=saved_at {
         let _ = env.step(&action(spec, t), &mut obs);
     }
-    let saved: PhysState = env.state();
+    // A task that saves no state has no round trip to check.
+    let Some(saved): Option<PhysState> = env.state() else {
+        return Ok(());
+    };
     let elapsed = env.elapsed_steps();
     let problem = |problem: String| CheckError::StateRoundTrip {
         task: spec.name.clone(),
@@ -281,7 +284,7 @@ fn state_round_trip(
             reference.obs[saved_at]
         )));
     }
-    if env.state() != saved {
+    if env.state().as_ref() != Some(&saved) {
         return Err(problem(
             "does not give the saved state back from state()".into(),
         ));

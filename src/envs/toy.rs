@@ -118,11 +118,11 @@ impl Env for PointReach {
         })
     }
 
-    fn state(&self) -> PhysState {
-        PhysState {
+    fn state(&self) -> Option<PhysState> {
+        Some(PhysState {
             qpos: vec![self.p[0], self.p[1], self.g[0], self.g[1]],
             qvel: vec![],
-        }
+        })
     }
 
     fn set_state(&mut self, state: &PhysState, obs: &mut [f64]) -> Result<(), EnvError> {
@@ -209,7 +209,7 @@ mod tests {
         let mut obs = [0.0; 4];
         assert_eq!(env.step(&[0.0, 0.0], &mut obs), Err(EnvError::NotReset));
         env.reset(Some(3), &mut obs);
-        let st = env.state();
+        let st = env.state().expect("the toy task saves its state");
         let mut o2 = [0.0; 4];
         let mut other = PointReach::new();
         other.set_state(&st, &mut o2).unwrap();

@@ -499,7 +499,7 @@ mod tests {
         let mut next = vec![0.0; 4];
         env.reset(Some(1), &mut obs);
         for _ in 0..200 {
-            let st = env.state();
+            let st = env.state().expect("the toy task saves its state");
             let a = [0.3, -0.6];
             let s = env.step(&a, &mut next).unwrap();
             replay.push(

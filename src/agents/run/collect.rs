@@ -97,8 +97,9 @@ pub struct CollectorState {
     pub episode: u64,
     /// The current observation.
     pub obs: Vec<f64>,
-    /// The environment's physics state.
-    pub env_state: PhysState,
+    /// The environment's physics state; `None` for a task that saves none, whose
+    /// interrupted episode a resume starts again from its reset.
+    pub env_state: Option<PhysState>,
     /// Steps into the current episode (for the time limit).
     pub env_elapsed: usize,
     /// The current episode's return so far (absent in checkpoints written before it was
@@ -149,7 +150,8 @@ impl Collector {
             Behaviour::Policy(engine) => engine.act(&self.obs, rng),
         };
         let acted = Instant::now();
-        let phys = replay.stores_states().then(|| self.env.state());
+        // A task that saves no state is refused for stored states before training.
+        let phys = replay.stores_states().then(|| self.env.state()).flatten();
         let s = self.env.step(&action, &mut self.next_obs)?;
         replay.push(
             &self.obs,
@@ -199,15 +201,24 @@ impl Collector {
         }
     }
 
-    /// Goes back to a checkpointed state.
-    pub fn restore(&mut self, state: CollectorState) -> Result<(), EnvError> {
-        self.env.set_state(&state.env_state, &mut self.next_obs)?;
+    /// Goes back to a checkpointed state. Where the checkpoint has no physics state (the
+    /// task saves none), the interrupted episode starts again from its own reset, with
+    /// the seed it first had; returns whether it did.
+    pub fn restore(&mut self, state: CollectorState) -> Result<bool, EnvError> {
+        self.episode = state.episode;
+        let Some(env_state) = &state.env_state else {
+            self.env
+                .reset(Some(episode_seed(self.seed, self.episode)), &mut self.obs);
+            self.episode_length = 0;
+            self.episode_return = 0.0;
+            return Ok(true);
+        };
+        self.env.set_state(env_state, &mut self.next_obs)?;
         self.env.set_elapsed_steps(state.env_elapsed);
         self.episode_length = state.env_elapsed;
         self.episode_return = state.episode_return;
-        self.episode = state.episode;
         self.obs = state.obs;
-        Ok(())
+        Ok(false)
     }
 }
 

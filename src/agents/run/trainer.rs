@@ -92,6 +92,13 @@ pub enum TrainError {
     /// The bias measurement was asked for without stored physics states.
     #[error("the bias measurement rolls out from stored physics states: it needs store_states")]
     BiasNeedsStates,
+    /// Stored physics states (or the bias measurement) were asked for on a task that
+    /// saves none ([`Env::state`] gives `None`).
+    #[error("task '{task}' saves no physics state, so store_states and the bias measurement (which restarts rollouts from stored states) cannot be used with it")]
+    TaskSavesNoState {
+        /// The task's name.
+        task: String,
+    },
     /// An observer of the run failed.
     #[error("an observer of the run failed at step {step}: {source}")]
     Observer {
@@ -144,6 +151,11 @@ pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
     if !crate::envs::is_builtin(&cfg.env) {
         crate::envs::check(env.as_mut())?;
     }
+    if cfg.store_states && env.state().is_none() {
+        return Err(TrainError::TaskSavesNoState {
+            task: cfg.env.clone(),
+        });
+    }
     check_memory(cfg, env.as_ref(), true, cfg.eval_episodes)
 }
 
@@ -193,10 +205,9 @@ fn replay_capacity(cfg: &RunConfig) -> usize {
     cfg.spec.buffer_size.min(cfg.steps.max(1))
 }
 
-/// `(nq, nv)` of the task's physics state.
+/// `(nq, nv)` of the task's physics state (none where it saves none).
 fn phys_dims(env: &dyn Env) -> (usize, usize) {
-    let s = env.state();
-    (s.qpos.len(), s.qvel.len())
+    env.state().map_or((0, 0), |s| (s.qpos.len(), s.qvel.len()))
 }
 
 /// Takes the run folder's [`run_folder::LOCK`], or says which trainer holds it.
@@ -330,6 +341,8 @@ pub struct Trainer {
     times: StepTimes,
     /// `status.json`'s record of the binaries and machines that trained the run.
     trained_by: Vec<Stretch>,
+    /// The steps at which a resume restarted the interrupted episode (`status.json`).
+    episode_restarts: Vec<u64>,
     /// The episode the last step ended, until the loop has reported it.
     ended: Option<EpisodeEnd>,
     observers: Vec<Box<dyn Observer>>,
@@ -373,6 +386,7 @@ impl Trainer {
             last_eval: None,
             times: StepTimes::default(),
             trained_by: vec![Stretch::this_process(0)],
+            episode_restarts: Vec::new(),
             ended: None,
             observers: Vec::new(),
             started: (Instant::now(), 0),
@@ -427,7 +441,13 @@ impl Trainer {
         t.collect_rng = state.collect_rng;
         t.replay_rng = state.replay_rng;
         t.window = state.window;
-        t.collector.restore(state.collector)?;
+        let restarted = t.collector.restore(state.collector)?;
+        let recorded_restarts = Status::read(out)?.map(|s| s.episode_restarts);
+        t.episode_restarts = recorded_restarts.unwrap_or_default();
+        t.episode_restarts.retain(|&s| s <= step as u64);
+        if restarted {
+            t.episode_restarts.push(step as u64);
+        }
         run_folder::truncate_log(out, EvalRow::FILE, step as u64)?;
         run_folder::truncate_log(out, TrainRow::FILE, step as u64)?;
         if t.cfg.bias.is_some() {
@@ -494,6 +514,7 @@ impl Trainer {
             step: self.step as u64,
             total_steps: self.cfg.steps as u64,
             trained_by: self.trained_by.clone(),
+            episode_restarts: self.episode_restarts.clone(),
         }
         .write(out)?;
         Ok(())

@@ -339,11 +339,11 @@ impl Env for MujocoEnv {
         })
     }
 
-    fn state(&self) -> PhysState {
-        PhysState {
+    fn state(&self) -> Option<PhysState> {
+        Some(PhysState {
             qpos: self.data.qpos().to_vec(),
             qvel: self.data.qvel().to_vec(),
-        }
+        })
     }
 
     fn set_state(&mut self, state: &PhysState, obs: &mut [f64]) -> Result<(), EnvError> {
