@@ -47,8 +47,8 @@ run: setup
 	  $(CARGO) run --release --quiet -- render --run $(RUN) || echo "make run: no policy.gif (the message above says why)"; \
 	fi
 
-# The sequence, and the two checks that build beside it in target folders of their
-# own, are scripts/make-test.sh's.
+# The sequence, and the lints, docs and dependent crate that build beside it in target
+# folders of their own, are scripts/make-test.sh's.
 test: setup
 	@CARGO=$(CARGO) OPAC_SKIP_LOG=$(CURDIR)/target/make-test-skipped.txt \
 	  OPAC_TEST_OUTPUT=$(CURDIR)/target/make-test-output.txt scripts/make-test.sh
