@@ -437,3 +437,21 @@ fn a_task_without_state_resumes_by_restarting_the_interrupted_episode_and_says_s
     std::fs::remove_dir_all(&out).unwrap();
     std::fs::remove_dir_all(&kept).unwrap();
 }
+
+#[test]
+fn creating_a_run_checks_its_task_once() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static MADE: AtomicUsize = AtomicUsize::new(0);
+    envs::register("CountedReach-v0", || {
+        MADE.fetch_add(1, Ordering::SeqCst);
+        Ok(Box::new(PointReach::named("CountedReach-v0")) as Box<dyn Env>)
+    })
+    .unwrap();
+    let out = tmp("counted");
+    let trainer = Trainer::create(small("CountedReach-v0", 300), &out, false).unwrap();
+    // One copy for the check (and its memory estimate), one to train on, one to
+    // evaluate on.
+    assert_eq!(MADE.load(Ordering::SeqCst), 3);
+    drop(trainer);
+    std::fs::remove_dir_all(&out).unwrap();
+}

@@ -1,7 +1,9 @@
 //! `opac train` and `opac eval`.
 
 use crate::agents::run::observe::TensorBoard;
-use crate::agents::run::trainer::{check_config, evaluate_run, RunOptions, TrainError, Trainer};
+use crate::agents::run::trainer::{
+    check_config, evaluate_run, CheckedRunConfig, RunOptions, TrainError, Trainer,
+};
 use crate::cli::flags::with_flag;
 use crate::config::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec};
 use crate::config::{BiasConfig, RunConfig};
@@ -194,7 +196,7 @@ impl TrainArgs {
     }
 
     /// The resolved configuration: the preset of `--algo`, then every flag given.
-    pub fn config(&self) -> anyhow::Result<RunConfig> {
+    pub fn config(&self) -> anyhow::Result<CheckedRunConfig> {
         let Some(env) = &self.env else {
             bail!(
                 "--env is required (known tasks: {})",
@@ -280,8 +282,7 @@ impl TrainArgs {
         {
             bail!("--bias-states, --bias-episodes and --bias-horizon need --bias-every");
         }
-        check_config(&cfg).map_err(flagged)?;
-        Ok(cfg)
+        check_config(cfg).map_err(flagged)
     }
 }
 
@@ -326,9 +327,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         let Some(out) = &args.out else {
             bail!("--out is required");
         };
-        set_threads(cfg.threads)?;
+        set_threads(cfg.config().threads)?;
         (
-            Trainer::create(cfg, out, args.force).map_err(flagged)?,
+            Trainer::create_checked(cfg, out, args.force).map_err(flagged)?,
             out.clone(),
         )
     };

@@ -126,10 +126,29 @@ impl TrainError {
 /// that starting them cannot exhaust the machine.
 pub const MAX_THREADS: usize = 1024;
 
+/// A run configuration that passed [`check_config`]; a trainer is built from nothing else.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckedRunConfig {
+    cfg: RunConfig,
+}
+
+impl CheckedRunConfig {
+    /// The configuration.
+    pub fn config(&self) -> &RunConfig {
+        &self.cfg
+    }
+}
+
 /// Checks a run's configuration: the spec, every count, the bias measurement's settings,
 /// the task's name (a task that is not one of the crate's own must pass
-/// [`crate::envs::check()`]), and the memory its engine and full replay buffer need.
-pub fn check_config(cfg: &RunConfig) -> Result<(), TrainError> {
+/// [`crate::envs::check()`]), stored states only for a task that saves them, and the
+/// memory its engine and full replay buffer need.
+pub fn check_config(cfg: RunConfig) -> Result<CheckedRunConfig, TrainError> {
+    check_run(&cfg)?;
+    Ok(CheckedRunConfig { cfg })
+}
+
+fn check_run(cfg: &RunConfig) -> Result<(), TrainError> {
     cfg.spec.check()?;
     if let Some((what, _)) = cfg.counts().into_iter().find(|(_, v)| *v == 0) {
         return Err(TrainError::Zero { what });
@@ -356,15 +375,15 @@ impl Trainer {
     /// [`Trainer::create`] and [`Trainer::resume`] give it a folder; `opac bench` times
     /// its [`Trainer::train_step`] as it is.
     pub fn in_memory(cfg: RunConfig) -> Result<Trainer, TrainError> {
-        Trainer::build(cfg, None, None)
+        Trainer::build(check_config(cfg)?, None, None)
     }
 
     fn build(
-        cfg: RunConfig,
+        checked: CheckedRunConfig,
         out: Option<&Path>,
         lock: Option<run_folder::FolderLock>,
     ) -> Result<Trainer, TrainError> {
-        check_config(&cfg)?;
+        let cfg = checked.cfg;
         let env = crate::envs::make(&cfg.env)?;
         let eval_env = crate::envs::make(&cfg.env)?;
         let engine = build_engine(&cfg, env.as_ref())?;
@@ -398,7 +417,15 @@ impl Trainer {
     /// removes the run's files (only those) first. The folder's lock is taken first and
     /// held for the trainer's life, so a live run is never replaced or joined.
     pub fn create(cfg: RunConfig, out: &Path, force: bool) -> Result<Trainer, TrainError> {
-        check_config(&cfg)?;
+        Trainer::create_checked(check_config(cfg)?, out, force)
+    }
+
+    /// [`Trainer::create`] of a configuration checked already.
+    pub fn create_checked(
+        cfg: CheckedRunConfig,
+        out: &Path,
+        force: bool,
+    ) -> Result<Trainer, TrainError> {
         std::fs::create_dir_all(out).map_err(|source| RunFolderError::Io {
             path: out.to_path_buf(),
             source,
@@ -424,7 +451,7 @@ impl Trainer {
     /// Re-opens the run in `out` at its last checkpoint, dropping log rows written after
     /// it, so that going on reproduces an uninterrupted run.
     pub fn resume(out: &Path) -> Result<Trainer, TrainError> {
-        let cfg = RunConfig::read(out)?;
+        let cfg = check_config(RunConfig::read(out)?)?;
         let lock = lock(out)?;
         let mut t = Trainer::build(cfg, Some(out), Some(lock))?;
         let ck = out.join(run_folder::CHECKPOINT);
