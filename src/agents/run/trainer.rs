@@ -8,15 +8,20 @@
 //! environment's physics state is checkpointed mid-episode, so a run stopped and resumed
 //! writes the same files as one left alone (same machine and thread count).
 
-use crate::agents::engine::{Engine, EngineError, Metrics, PhaseTimes};
+use crate::agents::engine::{Engine, EngineError, PhaseTimes};
 use crate::agents::replay::{Batch, ReplayBuffer};
 use crate::agents::run::checkpoint::{self, CheckpointError};
 use crate::agents::run::collect::{
     evaluate, splitmix, Behaviour, CollectTimes, Collector, CollectorState, EpisodeEnd,
 };
+pub use crate::agents::run::error::TrainError;
 use crate::agents::run::observe::{ObserveError, Observer};
+pub use crate::agents::run::policy::{evaluate_run, load_policy};
+use crate::agents::run::validate::{build_engine, phys_dims, replay_capacity};
+pub use crate::agents::run::validate::{check_config, CheckedRunConfig, MAX_THREADS};
+use crate::agents::run::window::Window;
 use crate::config::{EvalStats, PolicyKind, RunConfig};
-use crate::envs::{Env, EnvError};
+use crate::envs::Env;
 use crate::run_folder::{
     self, BiasRow, EvalRow, LogRow, RunFolderError, State, Status, Stretch, TrainRow,
 };
@@ -27,208 +32,6 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Why a run could not start or go on.
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    /// The hyper-parameters were refused.
-    #[error(transparent)]
-    Spec(#[from] crate::config::spec::SpecError),
-    /// The task was refused or failed.
-    #[error(transparent)]
-    Env(#[from] EnvError),
-    /// A run-level count is 0.
-    #[error("{what} must be at least 1, got 0")]
-    Zero {
-        /// The setting, by its `config.json` name.
-        what: &'static str,
-    },
-    /// The folder already holds a run.
-    #[error("{0} already holds a run; resume it or replace it")]
-    RunExists(PathBuf),
-    /// A run-folder file could not be read or written.
-    #[error(transparent)]
-    RunFolder(#[from] RunFolderError),
-    /// The checkpoint could not be written or read.
-    #[error(transparent)]
-    Checkpoint(#[from] CheckpointError),
-    /// A loss or parameter became non-finite.
-    #[error("training diverged at step {step}: {source}; the last good checkpoint is kept")]
-    Diverged {
-        /// The environment step.
-        step: usize,
-        /// The engine's report.
-        source: EngineError,
-    },
-    /// The engine refused an update for another reason.
-    #[error("training failed at step {step}: {source}")]
-    Engine {
-        /// The environment step.
-        step: usize,
-        /// The engine's report.
-        source: EngineError,
-    },
-    /// The curve could not be drawn.
-    #[error("plotting {0}")]
-    Plot(#[from] crate::plot::PlotError),
-    /// More threads than [`MAX_THREADS`].
-    #[error("threads must be at most {MAX_THREADS}, got {0}")]
-    TooManyThreads(usize),
-    /// The configuration needs more memory than the machine has.
-    #[error(transparent)]
-    TooLarge(#[from] crate::resources::TooLarge),
-    /// Another live trainer writes the run folder.
-    #[error(
-        "another trainer ({holder}) is writing this run ({path}); wait for it to end or stop it"
-    )]
-    Locked {
-        /// The lock file.
-        path: PathBuf,
-        /// Who holds it: `pid P on HOST`.
-        holder: String,
-    },
-    /// A task that is not one of the crate's own failed [`crate::envs::check()`].
-    #[error(transparent)]
-    TaskCheck(#[from] crate::envs::CheckError),
-    /// The bias measurement was asked for without stored physics states.
-    #[error("the bias measurement rolls out from stored physics states: it needs store_states")]
-    BiasNeedsStates,
-    /// Stored physics states (or the bias measurement) were asked for on a task that
-    /// saves none ([`Env::state`] gives `None`).
-    #[error("task '{task}' saves no physics state, so store_states and the bias measurement (which restarts rollouts from stored states) cannot be used with it")]
-    TaskSavesNoState {
-        /// The task's name.
-        task: String,
-    },
-    /// An observer of the run failed.
-    #[error("an observer of the run failed at step {step}: {source}")]
-    Observer {
-        /// The environment step.
-        step: usize,
-        /// The observer's report.
-        source: ObserveError,
-    },
-}
-
-impl TrainError {
-    /// The setting the error is about, by its `config.json` name, where its message
-    /// starts with one.
-    pub fn field(&self) -> Option<&'static str> {
-        match self {
-            TrainError::Zero { what } => Some(what),
-            TrainError::TooManyThreads(_) => Some("threads"),
-            TrainError::Spec(s) => s.field(),
-            _ => None,
-        }
-    }
-}
-
-/// The most threads a run may ask for: far more than the products can use, few enough
-/// that starting them cannot exhaust the machine.
-pub const MAX_THREADS: usize = 1024;
-
-/// A run configuration that passed [`check_config`]; a trainer is built from nothing else.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CheckedRunConfig {
-    cfg: RunConfig,
-}
-
-impl CheckedRunConfig {
-    /// The configuration.
-    pub fn config(&self) -> &RunConfig {
-        &self.cfg
-    }
-}
-
-/// Checks a run's configuration: the spec, every count, the bias measurement's settings,
-/// the task's name (a task that is not one of the crate's own must pass
-/// [`crate::envs::check()`]), stored states only for a task that saves them, and the
-/// memory its engine and full replay buffer need.
-pub fn check_config(cfg: RunConfig) -> Result<CheckedRunConfig, TrainError> {
-    check_run(&cfg)?;
-    Ok(CheckedRunConfig { cfg })
-}
-
-fn check_run(cfg: &RunConfig) -> Result<(), TrainError> {
-    cfg.spec.check()?;
-    if let Some((what, _)) = cfg.counts().into_iter().find(|(_, v)| *v == 0) {
-        return Err(TrainError::Zero { what });
-    }
-    if cfg.threads > MAX_THREADS {
-        return Err(TrainError::TooManyThreads(cfg.threads));
-    }
-    if let Some(b) = &cfg.bias {
-        if let Some(field) = b.zero_field() {
-            return Err(TrainError::Zero {
-                what: bias_field(field),
-            });
-        }
-        if !cfg.store_states {
-            return Err(TrainError::BiasNeedsStates);
-        }
-    }
-    let mut env = crate::envs::make(&cfg.env)?;
-    if !crate::envs::is_builtin(&cfg.env) {
-        crate::envs::check(env.as_mut())?;
-    }
-    if cfg.store_states && env.state().is_none() {
-        return Err(TrainError::TaskSavesNoState {
-            task: cfg.env.clone(),
-        });
-    }
-    check_memory(cfg, env.as_ref(), true, cfg.eval_episodes)
-}
-
-/// Refuses a configuration whose engine and replay buffer at capacity need more memory
-/// than the machine has ([`Engine::memory_estimate`], [`ReplayBuffer::payload_for`]).
-/// Without `with_replay`, the engine and `eval_episodes` evaluation episodes alone.
-fn check_memory(
-    cfg: &RunConfig,
-    env: &dyn Env,
-    with_replay: bool,
-    eval_episodes: usize,
-) -> Result<(), TrainError> {
-    use crate::resources::human_bytes;
-    let spec = env.spec();
-    let engine = crate::resources::sum([
-        Engine::memory_estimate(&cfg.spec, spec.obs_dim, spec.act_dim),
-        crate::agents::run::collect::evaluate_memory(eval_episodes),
-    ]);
-    if !with_replay {
-        let what = format!(
-            "evaluating {eval_episodes} episodes with the networks of {}",
-            cfg.env
-        );
-        return Ok(crate::resources::check(&what, engine)?);
-    }
-    let capacity = replay_capacity(cfg);
-    let phys = cfg.store_states.then(|| phys_dims(env));
-    let replay = ReplayBuffer::payload_for(capacity, spec.obs_dim, spec.act_dim, phys);
-    let bias = cfg.bias.as_ref().map_or(0, |b| {
-        crate::agents::measure::q_bias::memory_estimate(b, &cfg.spec, spec.obs_dim, spec.act_dim)
-    });
-    let mut what = format!(
-        "this run (networks and optimisers {}, a replay buffer of {capacity} transitions {}",
-        human_bytes(engine),
-        human_bytes(replay)
-    );
-    if bias > 0 {
-        what += &format!(", the bias measurement {}", human_bytes(bias));
-    }
-    what += ")";
-    crate::resources::check(&what, crate::resources::sum([engine, replay, bias]))?;
-    Ok(())
-}
-
-/// Transitions the run's buffer holds: the spec's size, or the run's length if smaller.
-fn replay_capacity(cfg: &RunConfig) -> usize {
-    cfg.spec.buffer_size.min(cfg.steps.max(1))
-}
-
-/// `(nq, nv)` of the task's physics state (none where it saves none).
-fn phys_dims(env: &dyn Env) -> (usize, usize) {
-    env.state().map_or((0, 0), |s| (s.qpos.len(), s.qvel.len()))
-}
-
 /// Takes the run folder's [`run_folder::LOCK`], or says which trainer holds it.
 fn lock(out: &Path) -> Result<run_folder::FolderLock, TrainError> {
     match run_folder::FolderLock::acquire(&out.join(run_folder::LOCK)) {
@@ -237,71 +40,6 @@ fn lock(out: &Path) -> Result<run_folder::FolderLock, TrainError> {
             Err(TrainError::Locked { path, holder })
         }
         Err(run_folder::LockError::Io(e)) => Err(e.into()),
-    }
-}
-
-/// The engine of `cfg` on its task (whose memory [`check_memory`] has checked).
-fn build_engine(cfg: &RunConfig, env: &dyn Env) -> Result<Engine, TrainError> {
-    let spec = env.spec();
-    Engine::new(
-        cfg.spec.clone(),
-        spec.obs_dim,
-        &spec.act_low,
-        &spec.act_high,
-        cfg.seed,
-    )
-    .map_err(|e| TrainError::Engine { step: 0, source: e })
-}
-
-/// The `config.json` path of a [`crate::config::BiasConfig`] field.
-fn bias_field(field: &'static str) -> &'static str {
-    match field {
-        "every" => "bias.every",
-        "states" => "bias.states",
-        "episodes" => "bias.episodes",
-        _ => "bias.horizon",
-    }
-}
-
-/// Sums over the updates of one `log_every` window.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-struct Window {
-    updates: u64,
-    critic_loss: f64,
-    actor_updates: u64,
-    actor_loss: f64,
-    entropy_updates: u64,
-    entropy: f64,
-    alpha: f64,
-    mean_q: f64,
-}
-
-impl Window {
-    fn add(&mut self, m: &Metrics) {
-        self.updates += 1;
-        self.critic_loss += m.critic_loss as f64;
-        self.mean_q += m.mean_q as f64;
-        self.alpha = m.alpha as f64;
-        if let Some(a) = m.actor_loss {
-            self.actor_updates += 1;
-            self.actor_loss += a as f64;
-        }
-        if let Some(e) = m.entropy {
-            self.entropy_updates += 1;
-            self.entropy += e as f64;
-        }
-    }
-
-    fn row(&self, step: usize, soft: bool) -> TrainRow {
-        let mean = |s: f64, n: u64| if n == 0 { f64::NAN } else { s / n as f64 };
-        TrainRow {
-            step: step as u64,
-            critic_loss: mean(self.critic_loss, self.updates),
-            actor_loss: mean(self.actor_loss, self.actor_updates),
-            alpha: if soft { self.alpha } else { f64::NAN },
-            mean_q: mean(self.mean_q, self.updates),
-            entropy: mean(self.entropy, self.entropy_updates),
-        }
     }
 }
 
@@ -383,7 +121,7 @@ impl Trainer {
         out: Option<&Path>,
         lock: Option<run_folder::FolderLock>,
     ) -> Result<Trainer, TrainError> {
-        let cfg = checked.cfg;
+        let cfg = checked.into_config();
         let env = crate::envs::make(&cfg.env)?;
         let eval_env = crate::envs::make(&cfg.env)?;
         let engine = build_engine(&cfg, env.as_ref())?;
@@ -743,38 +481,4 @@ fn plot_curve(out: &Path, title: &str) -> Result<(), TrainError> {
         &[series],
     )?;
     Ok(())
-}
-
-/// The saved policy of the run in `dir`: its configuration, a fresh environment of its
-/// task, and an engine holding the checkpoint's networks (no replay buffer, no
-/// optimisers), with the checkpoint's step. The memory for the networks and `episodes`
-/// evaluation episodes is checked first.
-pub fn load_policy(
-    dir: &Path,
-    episodes: usize,
-) -> Result<(RunConfig, Box<dyn Env>, Engine, usize), TrainError> {
-    let cfg = RunConfig::read(dir)?;
-    let env = crate::envs::make(&cfg.env)?;
-    check_memory(&cfg, env.as_ref(), false, episodes)?;
-    let mut engine = build_engine(&cfg, env.as_ref())?;
-    let step = checkpoint::load_networks(&dir.join(run_folder::CHECKPOINT), &mut engine)?;
-    Ok((cfg, env, engine, step))
-}
-
-/// Loads the policy of a saved run (its last checkpoint's networks, not its replay
-/// buffer) and evaluates it over `episodes` episodes seeded from `seed` (the run's own
-/// seed by default), counting the episodes on `progress`.
-pub fn evaluate_run(
-    dir: &Path,
-    episodes: usize,
-    seed: Option<u64>,
-    progress: &dyn crate::progress::Progress,
-) -> Result<(usize, EvalStats), TrainError> {
-    if episodes == 0 {
-        return Err(TrainError::Zero { what: "episodes" });
-    }
-    let (cfg, mut env, engine, step) = load_policy(dir, episodes)?;
-    let seed = seed.unwrap_or(cfg.seed);
-    let stats = evaluate(&engine, env.as_mut(), episodes, seed, progress)?;
-    Ok((step, stats))
 }
