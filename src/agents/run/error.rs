@@ -85,7 +85,7 @@ pub enum TrainError {
         task: String,
     },
     /// An observer of the run failed.
-    #[error("an observer of the run failed at step {step}: {source}")]
+    #[error("recording the run failed at step {step}: {source}")]
     Observer {
         /// The environment step.
         step: usize,

@@ -4,15 +4,17 @@
 //!
 //! An observer hears, in order: the run's start (its first step and its length), then
 //! at each environment step the training episode that ended there, the update metrics
-//! at the logging cadence (`log_every`), the evaluation, the step itself, and the
-//! checkpoint, just before it is written, so that what the observer keeps up to that
-//! step can be made durable with it; at the end, the finish. A run resumed from a
-//! checkpoint at step `S` starts again at `S` and reports again everything after it.
-//! `opac train`'s progress bar and [`TensorBoard`] are observers; so is a user's own.
+//! at the logging cadence (`log_every`), the evaluation, the bias measurement, the step
+//! itself, and the checkpoint, just before it is written, so that what the observer
+//! keeps up to that step can be made durable with it; at the end, the finish. A run
+//! resumed from a checkpoint at step `S` starts again at `S` and reports again
+//! everything after it. The run folder's CSV logs and curve
+//! ([`CsvLogs`](super::logs::CsvLogs)), `opac train`'s progress bar and [`TensorBoard`]
+//! are observers; so is a user's own.
 
 use crate::agents::run::collect::EpisodeEnd;
 use crate::config::EvalStats;
-use crate::run_folder::TrainRow;
+use crate::run_folder::{BiasRow, TrainRow};
 use crate::tensorboard::{EventWriter, TbError};
 use std::path::{Path, PathBuf};
 
@@ -51,6 +53,13 @@ pub trait Observer {
     /// The deterministic policy was evaluated at `step` (the row `eval.csv` gets).
     fn eval(&mut self, step: usize, stats: &EvalStats) -> Result<(), ObserveError> {
         let _ = (step, stats);
+        Ok(())
+    }
+
+    /// Figure 2's bias measurement at `step` (the rows `bias.csv` gets), where the run
+    /// measures it.
+    fn bias(&mut self, step: usize, rows: &[BiasRow]) -> Result<(), ObserveError> {
+        let _ = (step, rows);
         Ok(())
     }
 

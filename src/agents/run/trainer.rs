@@ -15,6 +15,7 @@ use crate::agents::run::collect::{
     evaluate, splitmix, Behaviour, CollectTimes, Collector, CollectorState, EpisodeEnd,
 };
 pub use crate::agents::run::error::TrainError;
+use crate::agents::run::logs::CsvLogs;
 use crate::agents::run::observe::{ObserveError, Observer};
 pub use crate::agents::run::policy::{evaluate_run, load_policy};
 use crate::agents::run::validate::{build_engine, phys_dims, replay_capacity};
@@ -145,7 +146,14 @@ impl Trainer {
             trained_by: vec![Stretch::this_process(0)],
             episode_restarts: Vec::new(),
             ended: None,
-            observers: Vec::new(),
+            // A run folder's CSV logs and curve are its first observer, so that what the
+            // others hear is on disk first.
+            observers: out
+                .map(|dir| {
+                    let title = format!("{} on {} (seed {})", cfg.spec.algo, cfg.env, cfg.seed);
+                    vec![Box::new(CsvLogs::new(dir, title)) as Box<dyn Observer>]
+                })
+                .unwrap_or_default(),
             started: (Instant::now(), 0),
             cfg,
         })
@@ -285,14 +293,6 @@ impl Trainer {
         Ok(())
     }
 
-    /// Appends `rows` to their log in the run folder (none in memory).
-    fn append<R: LogRow>(&self, rows: &[R]) -> Result<(), TrainError> {
-        if let Some(out) = &self.out {
-            run_folder::append_rows(out, rows)?;
-        }
-        Ok(())
-    }
-
     fn checkpoint(&mut self) -> Result<(), TrainError> {
         let step = self.step;
         self.notify(|o| o.checkpoint(step))?;
@@ -387,7 +387,6 @@ impl Trainer {
             if step.is_multiple_of(self.cfg.log_every) {
                 if self.window.updates > 0 {
                     let row = self.window.row(step, soft);
-                    self.append(&[row])?;
                     let (since, from) = self.started;
                     let sps = (step - from) as f64 / since.elapsed().as_secs_f64();
                     self.notify(|o| o.train(&row, sps))?;
@@ -402,10 +401,8 @@ impl Trainer {
                     self.cfg.seed,
                     &crate::progress::Silent,
                 )?;
-                self.append(&[EvalRow::new(step as u64, &e)])?;
                 self.notify(|o| o.eval(step, &e))?;
                 self.last_eval = Some(e);
-                self.plot()?;
             }
             self.measure_bias()?;
             self.notify(|o| o.step(step))?;
@@ -418,27 +415,13 @@ impl Trainer {
         }
         self.checkpoint()?;
         self.write_status(State::Finished)?;
-        self.plot()?;
         self.notify(|o| o.finish(total))?;
         Ok(self.last_eval)
     }
 
-    /// Draws `curve.png` from `eval.csv` (mean with a one-std band); nothing in memory.
-    pub fn plot(&self) -> Result<(), TrainError> {
-        let Some(out) = &self.out else {
-            return Ok(());
-        };
-        plot_curve(
-            out,
-            &format!(
-                "{} on {} (seed {})",
-                self.cfg.spec.algo, self.cfg.env, self.cfg.seed
-            ),
-        )
-    }
-
-    /// Figure 2's measurement at this step, when due: rows appended to `bias.csv`.
-    fn measure_bias(&self) -> Result<(), TrainError> {
+    /// Figure 2's measurement at this step, when due, told to the observers (the run
+    /// folder's logs append it to `bias.csv`).
+    fn measure_bias(&mut self) -> Result<(), TrainError> {
         let Some(b) = &self.cfg.bias else {
             return Ok(());
         };
@@ -453,32 +436,7 @@ impl Trainer {
             self.cfg.seed,
             self.step,
         )?;
-        self.append(&rows)
+        let step = self.step;
+        self.notify(|o| o.bias(step, &rows))
     }
-}
-
-/// `curve.png` of a run folder: the evaluation mean against steps, shaded +- one std.
-fn plot_curve(out: &Path, title: &str) -> Result<(), TrainError> {
-    let rows = run_folder::read_eval(out)?;
-    if rows.is_empty() {
-        return Ok(());
-    }
-    let x: Vec<f64> = rows.iter().map(|r| r.step as f64).collect();
-    let y: Vec<f64> = rows.iter().map(|r| r.mean).collect();
-    let lo: Vec<f64> = rows.iter().map(|r| r.mean - r.std).collect();
-    let hi: Vec<f64> = rows.iter().map(|r| r.mean + r.std).collect();
-    let series = crate::plot::Series::new("evaluation return", x, y)
-        .with_band(lo, hi)
-        .with_markers();
-    crate::plot::line_chart(
-        &out.join(run_folder::CURVE),
-        &crate::plot::Chart {
-            title,
-            x_label: "environment steps",
-            y_label: "undiscounted return (deterministic policy)",
-            log_y: false,
-        },
-        &[series],
-    )?;
-    Ok(())
 }
