@@ -65,6 +65,7 @@ pub enum TargetError {
 
 /// The kind of a target rule, without its parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum RuleKind {
     /// [`min`]: Clipped Double Q-learning's rule for M = 2 (Sec. 6.2).

@@ -42,7 +42,7 @@ fn unknown_env_algo_and_zero_counts_are_refused() {
         ),
         (
             &["--env", "PointReach-v0", "--algo", "ppo"],
-            "unknown algorithm 'ppo'",
+            "invalid value 'ppo' for '--algo <ALGO>'",
         ),
         (
             &["--env", "PointReach-v0", "--algo", "opac", "--steps", "0"],

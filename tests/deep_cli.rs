@@ -49,15 +49,31 @@ fn bad_hyper_parameters_are_refused_before_anything_is_written() {
     refused("env", &["--env=Pong-v0"], "unknown task 'Pong-v0'");
     refused("env-list", &["--env=Pong-v0"], "InvertedPendulum-v5");
     refused("env-list-toy", &["--env=Pong-v0"], "PointReach-v0");
+    // The enum settings are clap's value enums: refused with the values they take.
     refused(
         "algo",
         &["--algo=ddpg"],
-        "known algorithms: opac, sac, td3, tadd",
+        "invalid value 'ddpg' for '--algo <ALGO>'\n  [possible values: opac, sac, td3, tadd]",
     );
     refused(
         "rule",
         &["--target-rule=median"],
-        "unknown target rule 'median' (known: min, mst, mean, tadd)",
+        "[possible values: min, mst, mean, tadd]",
+    );
+    refused(
+        "actor-q",
+        &["--actor-q=max"],
+        "[possible values: first, min]",
+    );
+    refused(
+        "log-std-bound",
+        &["--log-std-bound=tanh"],
+        "[possible values: squash, clamp]",
+    );
+    refused(
+        "alpha-loss",
+        &["--alpha-loss=beta"],
+        "[possible values: alpha, log-alpha]",
     );
     refused(
         "lr0",
@@ -103,16 +119,6 @@ fn bad_hyper_parameters_are_refused_before_anything_is_written() {
         "noise",
         &["--policy-noise=-0.1"],
         "--policy-noise must be >= 0 and finite, got -0.1",
-    );
-    refused(
-        "log-std-bound",
-        &["--log-std-bound=tanh"],
-        "unknown log-std bound 'tanh'; known: squash, clamp",
-    );
-    refused(
-        "alpha-loss",
-        &["--alpha-loss=ln-alpha"],
-        "unknown alpha loss 'ln-alpha'; known: alpha, log-alpha",
     );
     refused(
         "log-std-order",

@@ -12,9 +12,9 @@ pub struct BenchArgs {
     /// Task id whose shapes (and environment step) are used, e.g. Hopper-v5.
     #[arg(long)]
     pub env: String,
-    /// opac | sac | td3 | tadd (the preset of Table 4).
-    #[arg(long)]
-    pub algo: String,
+    /// The algorithm (its preset of Table 4).
+    #[arg(long, value_enum)]
+    pub algo: Algo,
     /// Timed steps (one environment step and one update each).
     #[arg(long, default_value_t = 200)]
     pub steps: usize,
@@ -43,7 +43,7 @@ pub struct BenchArgs {
 
 /// Runs `opac bench`: times a preset's training step and prints the table or JSON.
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let algo: Algo = args.algo.parse()?;
+    let algo = args.algo;
     let cfg = BenchConfig {
         steps: args.steps,
         warmup: args.warmup,

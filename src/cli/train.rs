@@ -19,15 +19,15 @@ pub struct TrainArgs {
     /// Task id (see `crate::envs::all_tasks`), e.g. InvertedPendulum-v5 or PointReach-v0.
     #[arg(long)]
     pub env: Option<String>,
-    /// opac | sac | td3 | tadd.
-    #[arg(long)]
-    pub algo: Option<String>,
+    /// The algorithm, whose preset (Table 4) the other flags change [default: opac].
+    #[arg(long, value_enum)]
+    pub algo: Option<Algo>,
     /// Number of critics M, 1 to 10 (`config::MAX_CRITICS`; Sec. 8.2).
     #[arg(long)]
     pub critics: Option<usize>,
-    /// min | mst | mean | tadd.
-    #[arg(long)]
-    pub target_rule: Option<String>,
+    /// The rule that turns the target critics' values into the target.
+    #[arg(long, value_enum)]
+    pub target_rule: Option<RuleKind>,
     /// Environment steps.
     #[arg(long)]
     pub steps: Option<usize>,
@@ -111,23 +111,21 @@ pub struct TrainArgs {
     /// H_0 of the alpha update [default: -|A|].
     #[arg(long, allow_hyphen_values = true)]
     pub target_entropy: Option<f64>,
-    /// Which critic the actor ascends: first | min.
-    #[arg(long)]
-    pub actor_q: Option<String>,
+    /// Which critic the actor ascends.
+    #[arg(long, value_enum)]
+    pub actor_q: Option<ActorQ>,
     /// Lower bound of the Gaussian actor's log-std [preset: -5].
     #[arg(long, allow_hyphen_values = true)]
     pub log_std_min: Option<f64>,
     /// Upper bound of the Gaussian actor's log-std [preset: 2].
     #[arg(long, allow_hyphen_values = true)]
     pub log_std_max: Option<f64>,
-    /// How the log-std is kept within its bounds: squash (smooth, the presets) | clamp
-    /// (Stable-Baselines3's, with bounds -20 and 2).
-    #[arg(long)]
-    pub log_std_bound: Option<String>,
-    /// The variable J(alpha) is differentiated in: alpha (the presets) | log-alpha
-    /// (Stable-Baselines3's).
-    #[arg(long)]
-    pub alpha_loss: Option<String>,
+    /// How the log-std is kept within its bounds.
+    #[arg(long, value_enum)]
+    pub log_std_bound: Option<LogStdBound>,
+    /// The variable J(alpha) is differentiated in.
+    #[arg(long, value_enum)]
+    pub alpha_loss: Option<AlphaLoss>,
     /// Factor on the rewards before they enter the targets [preset: 1].
     #[arg(long)]
     pub reward_scale: Option<f64>,
@@ -203,7 +201,7 @@ impl TrainArgs {
                 crate::envs::all_tasks().join(", ")
             );
         };
-        let algo: Algo = self.algo.as_deref().unwrap_or("opac").parse()?;
+        let algo = self.algo.unwrap_or(Algo::Opac);
         let mut spec = Spec::preset(algo);
         macro_rules! set {
             ($($field:ident),*) => { $(if let Some(v) = &self.$field { spec.$field = v.clone(); })* };
@@ -228,8 +226,8 @@ impl TrainArgs {
             log_std_min,
             log_std_max
         );
-        if let Some(r) = &self.target_rule {
-            spec.target_rule = r.parse::<RuleKind>()?;
+        if let Some(r) = self.target_rule {
+            spec.target_rule = r;
         }
         if let Some(a) = self.alpha {
             spec.init_alpha = a;
@@ -240,14 +238,14 @@ impl TrainArgs {
         if let Some(h) = self.target_entropy {
             spec.target_entropy = Some(h);
         }
-        if let Some(q) = &self.actor_q {
-            spec.actor_q = q.parse::<ActorQ>()?;
+        if let Some(q) = self.actor_q {
+            spec.actor_q = q;
         }
-        if let Some(b) = &self.log_std_bound {
-            spec.log_std_bound = b.parse::<LogStdBound>()?;
+        if let Some(b) = self.log_std_bound {
+            spec.log_std_bound = b;
         }
-        if let Some(l) = &self.alpha_loss {
-            spec.alpha_loss = l.parse::<AlphaLoss>()?;
+        if let Some(l) = self.alpha_loss {
+            spec.alpha_loss = l;
         }
         let Some(steps) = self.steps else {
             bail!("--steps is required");

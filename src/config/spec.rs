@@ -15,6 +15,7 @@ pub const MAX_CRITICS: usize = 10;
 
 /// The four algorithms of Sec. 8.1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
     /// OPAC: three critics, the `mst` rule, soft targets, the actor through Q_1
@@ -71,6 +72,7 @@ pub enum PolicyKind {
 
 /// Which critic value the actor ascends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ActorQ {
     /// `Q_1` only (TD3; OPAC, Algorithm 1: "through critic 1 only").
@@ -92,6 +94,7 @@ impl std::str::FromStr for ActorQ {
 
 /// How the Gaussian actor's raw log-std head is kept inside `[log_std_min, log_std_max]`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum LogStdBound {
     /// `log_std = min + (max - min) (tanh(raw) + 1) / 2`: smooth, with a gradient
@@ -106,6 +109,7 @@ pub enum LogStdBound {
 /// The variable the temperature's loss `J(alpha) = E[-alpha (log pi + H_0)]` (Sec. 5)
 /// is differentiated in; Adam steps `log alpha` either way.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum AlphaLoss {
     /// `J` as written: `dJ/d log alpha = -alpha (mean log pi + H_0)` (the presets).
