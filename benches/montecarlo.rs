@@ -6,6 +6,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion, Throughput};
 use opac::montecarlo::{estimate_rows, fill_uniform, mean_over_rows};
+use opac::progress::Silent;
 use opac::targets::{mean_unchecked, min_unchecked, mst_unchecked, RuleKind, TargetRule};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -45,7 +46,7 @@ fn rules(c: &mut Criterion) {
                 3,
                 |r, mut row| fill_uniform(r, row.as_slice_mut().unwrap(), 0.5),
                 mst_unchecked,
-                &opac::progress::Silent,
+                &Silent,
             )
         })
     });

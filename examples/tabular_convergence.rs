@@ -10,6 +10,7 @@
 //! 4. Watch ||Q^i - Q*||_inf and the gaps ||Q^B - Q^A||_inf, ||Q^B - Q^C||_inf shrink.
 //! 5. For contrast, the same with a constant alpha (condition (iv) broken).
 
+use opac::progress::Silent;
 use opac::tabular::learner::RuleAtGreedy;
 use opac::tabular::{
     rng_for, FiniteMdp, Learner, LearnerParams, Schedule, TableInit, Tables, Transition,
@@ -31,7 +32,7 @@ fn run(schedule: Schedule) -> Result<(), Box<dyn std::error::Error>> {
     // 1. P[s, a, s'] ~ Dirichlet(1), r̄(s, a) ~ N(0, 1), reward noise N(0, 1).
     let mdp = FiniteMdp::random(STATES, ACTIONS, GAMMA, 1.0, 1.0, SEED)?;
     // Q* = T Q*, by value iteration to 1e-10 in the sup norm.
-    let q_star = mdp.value_iteration(1e-10, &opac::progress::Silent)?.q;
+    let q_star = mdp.value_iteration(1e-10, &Silent)?.q;
 
     // 2. Three tables, every entry drawn independently from U[-1, 1].
     let params = LearnerParams {

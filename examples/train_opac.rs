@@ -11,6 +11,7 @@ use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::collect::{evaluate, Behaviour, Collector};
 use opac::agents::Engine;
 use opac::config::spec::{Algo, Spec};
+use opac::progress::Silent;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -80,7 +81,7 @@ fn main() -> anyhow::Result<()> {
         }
         if t % 2_500 == 0 {
             // Deterministic policy (the mean action), no noise, undiscounted return.
-            let e = evaluate(&agent, eval_env.as_mut(), 10, seed, &opac::progress::Silent)?;
+            let e = evaluate(&agent, eval_env.as_mut(), 10, seed, &Silent)?;
             println!("step {t}: evaluation return {:.1} ± {:.1}", e.mean, e.std);
         }
     }

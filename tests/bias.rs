@@ -8,6 +8,7 @@ use approx::assert_abs_diff_eq;
 use opac::experiments::report::figure2::{bias_curves, read_run_bias, BIAS_SUMMARY_CSV};
 use opac::experiments::report::{analysis, scan, write, ReportOptions};
 use opac::experiments::stats::Bootstrap;
+use opac::progress::Silent;
 use opac::run_folder::{BiasRow, LogRow};
 use std::path::{Path, PathBuf};
 
@@ -232,7 +233,7 @@ fn report_draws_figure_2_from_bias_csv_with_hand_computed_means() {
         smooth: 1,
         bootstrap: Bootstrap::new(200, 0.95, 0).unwrap(),
     };
-    let rep = analysis::analyse(inv, options, &opac::progress::Silent).unwrap();
+    let rep = analysis::analyse(inv, options, &Silent).unwrap();
     let out = root.join("out");
     let written = write::write(&rep, &out).unwrap();
     for f in ["bias-T1-opac.png", "bias-T1-opac.svg", BIAS_SUMMARY_CSV] {
@@ -278,11 +279,7 @@ fn a_report_without_bias_measurements_has_no_figure_2() {
         bootstrap: Bootstrap::new(200, 0.95, 0).unwrap(),
     };
     let out = root.join("out");
-    write::write(
-        &analysis::analyse(inv, options, &opac::progress::Silent).unwrap(),
-        &out,
-    )
-    .unwrap();
+    write::write(&analysis::analyse(inv, options, &Silent).unwrap(), &out).unwrap();
     assert!(!out.join(BIAS_SUMMARY_CSV).exists());
     assert!(!read(&out, "report.md").contains("Q-value bias"));
     std::fs::remove_dir_all(&root).unwrap();

@@ -10,6 +10,7 @@ use opac::agents::run::trainer::{evaluate_run, RunOptions, TrainError, Trainer};
 use opac::config::{Algo, RunConfig, Spec};
 use opac::envs::toy::PointReach;
 use opac::envs::{self, CheckError, Env, EnvError, EnvSpec, PhysState, Step};
+use opac::progress::Silent;
 use opac::run_folder::TrainRow;
 use std::path::PathBuf;
 
@@ -260,7 +261,7 @@ fn a_registered_task_trains_stops_resumes_exactly_and_evaluates() {
         let a = std::fs::read_to_string(full.join(f)).unwrap();
         assert_eq!(a, std::fs::read_to_string(cut.join(f)).unwrap(), "{f}");
     }
-    let (step, again) = evaluate_run(&cut, 3, None, &opac::progress::Silent).unwrap();
+    let (step, again) = evaluate_run(&cut, 3, None, &Silent).unwrap();
     assert_eq!(step, 900);
     assert_eq!(
         again, last,

@@ -9,6 +9,7 @@ use cli_support::*;
 use opac::experiments::report::scan::Progress;
 use opac::experiments::report::{analysis, scan, ReportOptions};
 use opac::experiments::stats::Bootstrap;
+use opac::progress::Silent;
 use std::path::Path;
 
 /// Writes a run folder with evaluation returns `returns` at steps 10, 20, ...
@@ -80,7 +81,7 @@ fn tables_curves_and_statistics_match_hand_computation() {
     let inv = scan::inventory(&[a, b]).unwrap();
     assert_eq!(inv.runs.len(), 10);
     assert_eq!(inv.missing, vec!["opac/T9/seed-0"]);
-    let r = analysis::analyse(inv, options(1), &opac::progress::Silent).unwrap();
+    let r = analysis::analyse(inv, options(1), &Silent).unwrap();
     assert_eq!(r.tasks, vec!["T1", "T2"]);
 
     // Tables 1-3: the maximum of the across-seed mean, and the std at that step.
@@ -195,7 +196,7 @@ fn progress_counts_every_bootstrap_resample() {
     let total = (4 + 3) * BOOTSTRAP_REPS as u64;
     assert_eq!(*count.totals.lock().unwrap(), vec![total]);
     assert_eq!(count.done.load(std::sync::atomic::Ordering::Relaxed), total);
-    let plain = analysis::analyse(inv(), options(1), &opac::progress::Silent).unwrap();
+    let plain = analysis::analyse(inv(), options(1), &Silent).unwrap();
     assert_eq!(plain.final_iqm, r.final_iqm);
     assert_eq!(plain.improvements, r.improvements);
 }
@@ -204,12 +205,7 @@ fn progress_counts_every_bootstrap_resample() {
 fn smoothing_changes_the_curves_not_the_tables() {
     let s = Scratch::new("report-smooth");
     let (a, b) = synthetic(s.path());
-    let r = analysis::analyse(
-        scan::inventory(&[a, b]).unwrap(),
-        options(2),
-        &opac::progress::Silent,
-    )
-    .unwrap();
+    let r = analysis::analyse(scan::inventory(&[a, b]).unwrap(), options(2), &Silent).unwrap();
     // Seed curves of b/T1 smoothed over 2: (0, 1, 6), (0, 2, 3), (0, 0, 3).
     let c = &r.curves[&("T1".to_string(), "b".to_string())];
     assert_abs_diff_eq!(c.mean[1], 1.0, epsilon = 1e-12);

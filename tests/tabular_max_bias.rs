@@ -26,6 +26,7 @@
 //! Clipped Triple Q +0.053, Double Q +0.021 (SE about 0.002); left in episodes 1-100:
 //! 79%, 61%, 62%, 61%, 14%, 15% (optimal 5%).
 
+use opac::progress::Silent;
 use opac::tabular::mdp::{MAX_BIAS_A, MAX_BIAS_LEFT};
 use opac::tabular::{
     run_experiment, ExperimentConfig, FiniteMdp, LearnerKind, LearnerParams, RunTrace, Schedule,
@@ -89,10 +90,7 @@ fn clearly_above(a: &Summary, b: &Summary) -> bool {
 #[test]
 fn bias_ordering_on_the_maximization_bias_mdp() {
     let mdp = FiniteMdp::max_bias(10, 0.99).unwrap();
-    let q_star = mdp
-        .value_iteration(1e-10, &opac::progress::Silent)
-        .unwrap()
-        .q;
+    let q_star = mdp.value_iteration(1e-10, &Silent).unwrap().q;
     let learners = vec![
         LearnerKind::QLearning,
         LearnerKind::DoubleQ,
@@ -115,7 +113,7 @@ fn bias_ordering_on_the_maximization_bias_mdp() {
             tadd_beta: 0.95,
         },
     };
-    let (_, traces) = run_experiment(&mdp, &q_star, &cfg, &opac::progress::Silent).unwrap();
+    let (_, traces) = run_experiment(&mdp, &q_star, &cfg, &Silent).unwrap();
     let s: Vec<Summary> = traces
         .iter()
         .map(|t| summarize(t, q_star[[MAX_BIAS_A, MAX_BIAS_LEFT]]))

@@ -3,6 +3,7 @@
 
 use approx::assert_abs_diff_eq;
 use ndarray::{array, Array2, Array3};
+use opac::progress::Silent;
 use opac::tabular::mdp::{MAX_BIAS_A, MAX_BIAS_LEFT, MAX_BIAS_RIGHT, SOLVER_TOLERANCE};
 use opac::tabular::{rng_for, FiniteMdp, RewardNoise, StartState, TabularError};
 
@@ -35,9 +36,7 @@ fn two_state() -> FiniteMdp {
 
 #[test]
 fn value_iteration_matches_the_hand_solved_two_state_mdp() {
-    let sol = two_state()
-        .value_iteration(1e-12, &opac::progress::Silent)
-        .unwrap();
+    let sol = two_state().value_iteration(1e-12, &Silent).unwrap();
     let expected = array![[25.0 / 18.0, 16.0 / 9.0], [4.0, 8.0 / 9.0]];
     for (q, e) in sol.q.iter().zip(expected.iter()) {
         assert_abs_diff_eq!(*q, *e, epsilon = 1e-11);
@@ -83,10 +82,7 @@ fn policy_evaluation_matches_the_hand_solved_two_state_mdp() {
 fn max_bias_mdp_has_the_books_optimal_values() {
     let gamma = 0.99;
     let mdp = FiniteMdp::max_bias(10, gamma).unwrap();
-    let q = mdp
-        .value_iteration(SOLVER_TOLERANCE, &opac::progress::Silent)
-        .unwrap()
-        .q;
+    let q = mdp.value_iteration(SOLVER_TOLERANCE, &Silent).unwrap().q;
     assert_abs_diff_eq!(q[[MAX_BIAS_A, MAX_BIAS_LEFT]], -0.1 * gamma, epsilon = 1e-9);
     assert_abs_diff_eq!(q[[MAX_BIAS_A, MAX_BIAS_RIGHT]], 0.0, epsilon = 1e-12);
     for b in 0..10 {
@@ -323,7 +319,7 @@ fn bad_terminal_or_start_states_are_refused() {
 #[test]
 fn solver_tolerance_must_be_positive() {
     assert!(matches!(
-        two_state().value_iteration(0.0, &opac::progress::Silent),
+        two_state().value_iteration(0.0, &Silent),
         Err(TabularError::BadTolerance(_))
     ));
 }

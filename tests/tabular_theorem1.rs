@@ -12,6 +12,7 @@
 //! one-table variant at most 0.384 against its 0.5; constant alpha at least 0.348 after
 //! 2.5 x 10^5 steps).
 
+use opac::progress::Silent;
 use opac::tabular::{
     run_learner, ExperimentConfig, FiniteMdp, LearnerKind, LearnerParams, Schedule, TableInit,
 };
@@ -50,21 +51,11 @@ fn clipped_triple_q_converges_to_q_star_and_its_tables_merge() {
     let rm = Schedule::robbins_monro(0.8).unwrap();
     for seed in MDP_SEEDS {
         let mdp = mdp(seed);
-        let q_star = mdp
-            .value_iteration(1e-10, &opac::progress::Silent)
-            .unwrap()
-            .q;
+        let q_star = mdp.value_iteration(1e-10, &Silent).unwrap().q;
         let cfg = config(LearnerKind::ClippedTripleQ, rm.clone(), seed);
         for k in 0..RUNS_PER_MDP {
-            let trace = run_learner(
-                &mdp,
-                &q_star,
-                LearnerKind::ClippedTripleQ,
-                &cfg,
-                k,
-                &opac::progress::Silent,
-            )
-            .unwrap();
+            let trace =
+                run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQ, &cfg, k, &Silent).unwrap();
             let first = trace.points.first().unwrap();
             let last = trace.points.last().unwrap();
             assert_eq!(last.step, STEPS);
@@ -96,10 +87,7 @@ fn clipped_triple_q_one_table_converges_more_slowly() {
     let rm = Schedule::robbins_monro(0.8).unwrap();
     let seed = MDP_SEEDS[0];
     let mdp = mdp(seed);
-    let q_star = mdp
-        .value_iteration(1e-10, &opac::progress::Silent)
-        .unwrap()
-        .q;
+    let q_star = mdp.value_iteration(1e-10, &Silent).unwrap().q;
     let cfg = config(LearnerKind::ClippedTripleQOneTable, rm, seed);
     for k in 0..RUNS_PER_MDP {
         let trace = run_learner(
@@ -108,7 +96,7 @@ fn clipped_triple_q_one_table_converges_more_slowly() {
             LearnerKind::ClippedTripleQOneTable,
             &cfg,
             k,
-            &opac::progress::Silent,
+            &Silent,
         )
         .unwrap();
         let first = trace.points.first().unwrap();
@@ -135,24 +123,14 @@ fn constant_step_size_does_not_converge() {
     let constant = Schedule::constant(0.1).unwrap();
     for seed in MDP_SEEDS {
         let mdp = mdp(seed);
-        let q_star = mdp
-            .value_iteration(1e-10, &opac::progress::Silent)
-            .unwrap()
-            .q;
+        let q_star = mdp.value_iteration(1e-10, &Silent).unwrap().q;
         let cfg = ExperimentConfig {
             steps: STEPS / 4,
             ..config(LearnerKind::ClippedTripleQ, constant.clone(), seed)
         };
         for k in 0..RUNS_PER_MDP {
-            let trace = run_learner(
-                &mdp,
-                &q_star,
-                LearnerKind::ClippedTripleQ,
-                &cfg,
-                k,
-                &opac::progress::Silent,
-            )
-            .unwrap();
+            let trace =
+                run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQ, &cfg, k, &Silent).unwrap();
             let last = trace.points.last().unwrap();
             assert!(
                 last.inf_error > TOLERANCE,

@@ -12,6 +12,7 @@ mod common;
 
 use common::*;
 use opac::montecarlo::{estimate, estimate_rows, fill_uniform, Estimate};
+use opac::progress::Silent;
 use opac::targets::{self, RuleKind, TargetRule};
 use opac::theory::entropy::*;
 use opac::theory::errors::*;
@@ -177,14 +178,14 @@ proptest! {
     #[test]
     fn theorem2_mst(m in ensemble_size(), e in eps(), g in gamma(), seed in mc_seed()) {
         let model = ErrorModel::new(m, e, g).unwrap();
-        let est = estimate_rows(SAMPLES, seed, m, uniform_row(e), |r| g * targets::mst_unchecked(r), &opac::progress::Silent);
+        let est = estimate_rows(SAMPLES, seed, m, uniform_row(e), |r| g * targets::mst_unchecked(r), &Silent);
         check(est, thm2_mst(&model).unwrap())?;
     }
 
     #[test]
     fn min_rule_bias(m in ensemble_size(), e in eps(), g in gamma(), seed in mc_seed()) {
         let model = ErrorModel::new(m, e, g).unwrap();
-        let est = estimate_rows(SAMPLES, seed, m, uniform_row(e), |r| g * targets::min_unchecked(r), &opac::progress::Silent);
+        let est = estimate_rows(SAMPLES, seed, m, uniform_row(e), |r| g * targets::min_unchecked(r), &Silent);
         check(est, min_bias(&model))?;
     }
 
@@ -195,7 +196,7 @@ proptest! {
             let mut s = r.to_vec();
             s.sort_by(f64::total_cmp);
             s[k - 1]
-        }, &opac::progress::Silent);
+        }, &Silent);
         check(est, uniform_order_stat_mean(k, m, e).unwrap())?;
     }
 
@@ -203,9 +204,9 @@ proptest! {
     fn non_uniform_mst_and_min(m in ensemble_size(), scale in 0.05f64..3.0, which in 0usize..2, g in gamma(), seed in mc_seed()) {
         let law = [ErrorLaw::normal(scale).unwrap(), ErrorLaw::laplace(scale).unwrap()][which];
         let fill = move |rng: &mut ChaCha8Rng, mut row: ndarray::ArrayViewMut1<f64>| row.iter_mut().for_each(|v| *v = law.sample(rng));
-        let est = estimate_rows(SAMPLES, seed, m, fill, |r| g * targets::mst_unchecked(r), &opac::progress::Silent);
+        let est = estimate_rows(SAMPLES, seed, m, fill, |r| g * targets::mst_unchecked(r), &Silent);
         check(est, mst_bias_for_law(&law, m, g).unwrap())?;
-        let est = estimate_rows(SAMPLES, seed ^ 1, m, fill, |r| g * targets::min_unchecked(r), &opac::progress::Silent);
+        let est = estimate_rows(SAMPLES, seed ^ 1, m, fill, |r| g * targets::min_unchecked(r), &Silent);
         check(est, min_bias_for_law(&law, m, g).unwrap())?;
     }
 
@@ -213,17 +214,17 @@ proptest! {
     fn entropy_terms(mu in -2.0f64..2.0, s in sigma(), d in delta(), clip in 0.05f64..1.0, scale in 0.2f64..3.0, seed in mc_seed()) {
         let p = PolicyModel::new(mu, s, 0.2, d, clip).unwrap();
         // A.3 as derived: the smoothed law's own density.
-        check(estimate(SAMPLES, seed, |r| { let a = mu + s * n(r) + d * n(r); log_n(a, mu, s * s + d * d) }, &opac::progress::Silent), log_pi_opac_a3(&p))?;
+        check(estimate(SAMPLES, seed, |r| { let a = mu + s * n(r) + d * n(r); log_n(a, mu, s * s + d * d) }, &Silent), log_pi_opac_a3(&p))?;
         // A.4 (and OPAC's log pi at a~).
-        check(estimate(SAMPLES, seed ^ 1, |r| log_n(mu + s * n(r), mu, s * s), &opac::progress::Silent), log_pi_sac_a4(&p))?;
+        check(estimate(SAMPLES, seed ^ 1, |r| log_n(mu + s * n(r), mu, s * s), &Silent), log_pi_sac_a4(&p))?;
         // Algorithm 1: policy density at the noisy action, unclipped and clipped.
-        check(estimate(SAMPLES, seed ^ 2, |r| log_n(mu + s * n(r) + d * n(r), mu, s * s), &opac::progress::Silent), log_pi_policy_at_noisy_action(&p))?;
-        check(estimate(SAMPLES, seed ^ 3, |r| log_n(mu + s * n(r) + (d * n(r)).clamp(-clip, clip), mu, s * s), &opac::progress::Silent), log_pi_policy_at_clipped_noisy_action(&p))?;
+        check(estimate(SAMPLES, seed ^ 2, |r| log_n(mu + s * n(r) + d * n(r), mu, s * s), &Silent), log_pi_policy_at_noisy_action(&p))?;
+        check(estimate(SAMPLES, seed ^ 3, |r| log_n(mu + s * n(r) + (d * n(r)).clamp(-clip, clip), mu, s * s), &Silent), log_pi_policy_at_clipped_noisy_action(&p))?;
         // The tanh-squashed policy: change of variables checked against sampled log-densities.
         check(estimate(SAMPLES, seed ^ 4, |r| {
             let u = mu + s * n(r);
             log_n(u, mu, s * s) - (scale * (1.0 - u.tanh().powi(2))).ln()
-        }, &opac::progress::Silent), log_pi_tanh_squashed(&p, scale))?;
+        }, &Silent), log_pi_tanh_squashed(&p, scale))?;
     }
 
     #[test]
@@ -235,25 +236,25 @@ proptest! {
         let opac = estimate(SAMPLES, seed, |r| {
             fill_uniform(r, &mut y, e);
             g * targets::mst_unchecked(&y) - a * g * log_n(s * n(r) + d * n(r), 0.0, s * s + d * d)
-        }, &opac::progress::Silent);
+        }, &Silent);
         check(opac, error_opac(&model, &p).unwrap())?;
         let practice = estimate(SAMPLES, seed ^ 1, |r| {
             fill_uniform(r, &mut y, e);
             g * targets::mst_unchecked(&y) - a * g * log_n(s * n(r), 0.0, s * s)
-        }, &opac::progress::Silent);
+        }, &Silent);
         check(practice, error_opac_in_practice(&model, &p).unwrap())?;
         let sac = estimate(SAMPLES, seed ^ 2, |r| {
             fill_uniform(r, &mut y[..2], e);
             g * targets::min_unchecked(&y[..2]) - a * g * log_n(s * n(r), 0.0, s * s)
-        }, &opac::progress::Silent);
+        }, &Silent);
         check(sac, error_sac(&model, &p).unwrap())?;
-        let td3 = estimate(SAMPLES, seed ^ 3, |r| { fill_uniform(r, &mut y[..2], e); g * targets::min_unchecked(&y[..2]) }, &opac::progress::Silent);
+        let td3 = estimate(SAMPLES, seed ^ 3, |r| { fill_uniform(r, &mut y[..2], e); g * targets::min_unchecked(&y[..2]) }, &Silent);
         check(td3, error_td3(&model).unwrap())?;
         let tadd = estimate(SAMPLES, seed ^ 4, |r| {
             fill_uniform(r, &mut y, e);
             y[2] += l;
             g * targets::tadd_unchecked(&y, b)
-        }, &opac::progress::Silent);
+        }, &Silent);
         check(tadd, error_tadd(&model, &t).unwrap())?;
     }
 
@@ -261,7 +262,7 @@ proptest! {
     fn fig1b_population_probability(m in ensemble_size(), e in eps(), seed in mc_seed()) {
         let law = ErrorLaw::uniform(e).unwrap();
         let bound = -law.std_dev();
-        let est = estimate_rows(SAMPLES, seed, m, uniform_row(e), |r| f64::from(u8::from(targets::mst_unchecked(r) < bound)), &opac::progress::Silent);
+        let est = estimate_rows(SAMPLES, seed, m, uniform_row(e), |r| f64::from(u8::from(targets::mst_unchecked(r) < bound)), &Silent);
         check(est, population_violation_probability(&law, m).unwrap())?;
     }
 }
@@ -288,7 +289,7 @@ fn tadd_error_as_printed_misses_gamma() {
             y[2] += 2.0;
             0.5 * targets::tadd_unchecked(&y, 0.5)
         },
-        &opac::progress::Silent,
+        &Silent,
     );
     assert!(est.agrees_with(error_tadd(&model, &t).unwrap(), LEVEL, 0.0));
     assert!(
@@ -307,13 +308,13 @@ fn opac_entropy_in_practice_differs_from_a3() {
         REFUTE_SAMPLES,
         REFUTE_SEED,
         |r| log_n(0.3 * n(r) + (0.2 * n(r)).clamp(-0.5, 0.5), 0.0, 0.09),
-        &opac::progress::Silent,
+        &Silent,
     );
     let plain = estimate(
         REFUTE_SAMPLES,
         REFUTE_SEED + 1,
         |r| log_n(0.3 * n(r), 0.0, 0.09),
-        &opac::progress::Silent,
+        &Silent,
     );
     assert!(!noisy.agrees_with(a3, LEVEL, 0.0), "{noisy:?} vs {a3}");
     assert!(!plain.agrees_with(a3, LEVEL, 0.0), "{plain:?} vs {a3}");
