@@ -213,6 +213,7 @@ pub fn mean_over_rows(values: &[f64], m: usize, rule: impl Fn(&[f64]) -> f64) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::progress::Silent;
 
     // Seeded: the same seed gives the same estimate, another seed another one.
     #[test]
@@ -220,9 +221,9 @@ mod tests {
         let f = |rng: &mut ChaCha8Rng, mut row: ArrayViewMut1<f64>| {
             fill_uniform(rng, row.as_slice_mut().unwrap(), 1.0)
         };
-        let a = estimate_rows(10_000, 7, 3, f, |r| r[0], &crate::progress::Silent);
-        let b = estimate_rows(10_000, 7, 3, f, |r| r[0], &crate::progress::Silent);
-        let c = estimate_rows(10_000, 8, 3, f, |r| r[0], &crate::progress::Silent);
+        let a = estimate_rows(10_000, 7, 3, f, |r| r[0], &Silent);
+        let b = estimate_rows(10_000, 7, 3, f, |r| r[0], &Silent);
+        let c = estimate_rows(10_000, 8, 3, f, |r| r[0], &Silent);
         assert_eq!(a, b);
         assert_ne!(a.mean, c.mean);
     }
@@ -231,7 +232,7 @@ mod tests {
     #[test]
     fn standard_error_matches_theory() {
         const N: usize = 100_000;
-        let e = estimate(N, 1, |rng| rng.gen::<f64>(), &crate::progress::Silent);
+        let e = estimate(N, 1, |rng| rng.gen::<f64>(), &Silent);
         let se = (1.0 / 12.0 / N as f64).sqrt();
         assert!(
             (e.std_err / se - 1.0).abs() < 0.01,
@@ -256,14 +257,8 @@ mod tests {
         };
         let a = estimate_rows(n, 7, 3, f, |r| r[0], &rec);
         let b = estimate(n, 7, |rng| rng.gen::<f64>(), &rec);
-        assert_eq!(
-            a,
-            estimate_rows(n, 7, 3, f, |r| r[0], &crate::progress::Silent)
-        );
-        assert_eq!(
-            b,
-            estimate(n, 7, |rng| rng.gen::<f64>(), &crate::progress::Silent)
-        );
+        assert_eq!(a, estimate_rows(n, 7, 3, f, |r| r[0], &Silent));
+        assert_eq!(b, estimate(n, 7, |rng| rng.gen::<f64>(), &Silent));
         assert_eq!(rec.counts(), vec![(2 * n as u64, 2 * n as u64, 6)]);
         assert_eq!(block_bytes(n, 3), (BLOCK_ROWS * 3 * 8) as u64);
         assert_eq!(block_bytes(10, 3), 240);
@@ -272,7 +267,7 @@ mod tests {
     // A constant statistic has zero standard error and an interval of width zero.
     #[test]
     fn constant_statistic() {
-        let e = estimate(1000, 3, |_| 2.5, &crate::progress::Silent);
+        let e = estimate(1000, 3, |_| 2.5, &Silent);
         assert_eq!(e.mean, 2.5);
         assert_eq!(e.std_err, 0.0);
         assert!(e.agrees_with(2.5, 0.99, 0.0));

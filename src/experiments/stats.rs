@@ -369,6 +369,7 @@ fn check_strata(strata: &[Vec<f64>]) -> Result<(), StatsError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::progress::Silent;
 
     /// Against `scipy.stats.ttest_ind(x, y, equal_var=False)` (scipy 1.x), values printed
     /// by it: a clear difference and a null one.
@@ -491,22 +492,17 @@ mod tests {
         let b = Bootstrap::new(500, 0.95, 7).unwrap();
         let strata = vec![vec![1.0, 5.0, 2.0, 8.0, 3.0]];
         assert_eq!(
-            b.iqm(&strata, &crate::progress::Silent).unwrap(),
-            b.iqm(&strata, &crate::progress::Silent).unwrap()
+            b.iqm(&strata, &Silent).unwrap(),
+            b.iqm(&strata, &Silent).unwrap()
         );
         let flat = vec![vec![4.0; 5]];
-        let i = b.iqm(&flat, &crate::progress::Silent).unwrap();
+        let i = b.iqm(&flat, &Silent).unwrap();
         assert_eq!((i.estimate, i.low, i.high), (4.0, 4.0, 4.0));
-        let same = b
-            .prob_improvement(&flat, &flat, &crate::progress::Silent)
-            .unwrap();
+        let same = b.prob_improvement(&flat, &flat, &Silent).unwrap();
         assert_eq!((same.estimate, same.low, same.high), (0.5, 0.5, 0.5));
         assert_eq!(Bootstrap::new(0, 0.95, 0), Err(StatsError::ZeroReps));
         assert_eq!(Bootstrap::new(10, 1.0, 0), Err(StatsError::Confidence(1.0)));
-        assert_eq!(
-            b.iqm(&[vec![]], &crate::progress::Silent),
-            Err(StatsError::EmptyStratum(0))
-        );
+        assert_eq!(b.iqm(&[vec![]], &Silent), Err(StatsError::EmptyStratum(0)));
     }
 
     // Every resample is counted once, whether or not the resamples fill the last
@@ -522,12 +518,8 @@ mod tests {
             rec.set_total(2 * reps as u64);
             let i = b.iqm(&strata, &rec).unwrap();
             let p = b.prob_improvement(&strata, &other, &rec).unwrap();
-            assert_eq!(i, b.iqm(&strata, &crate::progress::Silent).unwrap());
-            assert_eq!(
-                p,
-                b.prob_improvement(&strata, &other, &crate::progress::Silent)
-                    .unwrap()
-            );
+            assert_eq!(i, b.iqm(&strata, &Silent).unwrap());
+            assert_eq!(p, b.prob_improvement(&strata, &other, &Silent).unwrap());
             let counts = rec.counts();
             assert_eq!(counts.len(), 1);
             assert_eq!(counts[0].0, counts[0].1, "{reps} resamples");
@@ -578,7 +570,7 @@ mod tests {
         for r in 0..COVERAGE_REPLICATIONS {
             let sample: Vec<f64> = (0..COVERAGE_N).map(|_| normal.sample(&mut rng)).collect();
             let b = Bootstrap::new(COVERAGE_REPS, COVERAGE_CONFIDENCE, r as u64).unwrap();
-            let i = b.iqm(&[sample], &crate::progress::Silent).unwrap();
+            let i = b.iqm(&[sample], &Silent).unwrap();
             assert!(i.low <= i.estimate && i.estimate <= i.high);
             if i.low <= 10.0 && 10.0 <= i.high {
                 covered += 1;
@@ -605,14 +597,10 @@ mod tests {
         let b = Bootstrap::new(2000, 0.95, SEED).unwrap();
         let x = vec![draw(0.0), draw(0.0)];
         let y = vec![draw(0.0), draw(0.0)];
-        let same = b
-            .prob_improvement(&x, &y, &crate::progress::Silent)
-            .unwrap();
+        let same = b.prob_improvement(&x, &y, &Silent).unwrap();
         assert!(same.low < 0.5 && 0.5 < same.high, "{same:?}");
         let better = vec![draw(4.0), draw(4.0)];
-        let far = b
-            .prob_improvement(&better, &y, &crate::progress::Silent)
-            .unwrap();
+        let far = b.prob_improvement(&better, &y, &Silent).unwrap();
         assert!(far.low > 0.9, "{far:?}");
     }
 }

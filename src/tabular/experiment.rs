@@ -668,6 +668,7 @@ pub fn write_figures(
 mod tests {
     use super::*;
     use crate::progress::testing::Recorder;
+    use crate::progress::Silent;
     use crate::tabular::mdp::SOLVER_TOLERANCE;
 
     fn config(steps: usize, seeds: usize, checkpoints: usize) -> ExperimentConfig {
@@ -692,10 +693,7 @@ mod tests {
     #[test]
     fn progress_counts_every_update_once() {
         let mdp = FiniteMdp::random(4, 2, 0.9, 1.0, 1.0, 1).unwrap();
-        let q = mdp
-            .value_iteration(SOLVER_TOLERANCE, &crate::progress::Silent)
-            .unwrap()
-            .q;
+        let q = mdp.value_iteration(SOLVER_TOLERANCE, &Silent).unwrap().q;
         for steps in [2 * PROGRESS_EVERY, 2 * PROGRESS_EVERY + 3, 5] {
             let cfg = config(steps, 2, 4);
             let rec = Recorder::default();
@@ -706,7 +704,7 @@ mod tests {
             assert_eq!((counts[0].0, counts[0].1), (total, total), "{steps} steps");
             // Never more than an interval between two advances.
             assert!(counts[0].2 >= 4 * steps.div_ceil(PROGRESS_EVERY));
-            let (plain, _) = run_experiment(&mdp, &q, &cfg, &crate::progress::Silent).unwrap();
+            let (plain, _) = run_experiment(&mdp, &q, &cfg, &Silent).unwrap();
             assert_eq!(
                 serde_json::to_string(&plain).unwrap(),
                 serde_json::to_string(&hooked).unwrap()
@@ -729,9 +727,7 @@ mod tests {
             assert!(sol.iterations as u64 <= total, "gamma {gamma}: {sol:?}");
             assert_eq!(
                 sol.q,
-                mdp.value_iteration(SOLVER_TOLERANCE, &crate::progress::Silent)
-                    .unwrap()
-                    .q
+                mdp.value_iteration(SOLVER_TOLERANCE, &Silent).unwrap().q
             );
         }
     }
