@@ -240,8 +240,19 @@ impl RunConfig {
     pub fn read(dir: &Path) -> Result<RunConfig, RunFolderError> {
         let path = dir.join(CONFIG);
         let text = read_optional(&path)?.ok_or_else(|| RunFolderError::NoRun(dir.to_path_buf()))?;
-        let text = json_object(&path, &text)?;
-        let malformed = |e: serde_json::Error| RunFolderError::malformed(&path, e.to_string());
+        RunConfig::parse(&path, &text)
+    }
+
+    /// Reads a configuration in `config.json`'s format from any file (`opac train
+    /// --config`).
+    pub fn read_file(path: &Path) -> Result<RunConfig, RunFolderError> {
+        let text = std::fs::read_to_string(path).map_err(|e| RunFolderError::io(path, e))?;
+        RunConfig::parse(path, &text)
+    }
+
+    fn parse(path: &Path, text: &str) -> Result<RunConfig, RunFolderError> {
+        let text = json_object(path, text)?;
+        let malformed = |e: serde_json::Error| RunFolderError::malformed(path, e.to_string());
         let s: RunSettings = serde_json::from_str(text).map_err(malformed)?;
         let spec: Spec = serde_json::from_str(text).map_err(malformed)?;
         Ok(RunConfig {

@@ -158,6 +158,94 @@ fn the_log_std_and_alpha_loss_flags_reach_the_spec() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// `--config` starts from a configuration file, a run folder's or a sweep's: the flags
+/// given change it, the rest stays; a missing, malformed or contradicted file is refused
+/// with nothing written.
+#[test]
+fn a_run_starts_from_a_config_file_and_the_flags_change_it() {
+    let first = tmp("config-first");
+    let mut args = toy(&first, "300");
+    args.extend([
+        "--lr".into(),
+        "0.001".into(),
+        "--bias-every".into(),
+        "300".into(),
+    ]);
+    args.extend([
+        "--bias-states".into(),
+        "2".into(),
+        "--bias-episodes".into(),
+        "1".into(),
+    ]);
+    run_ok(&args);
+    let file = first.join("config.json");
+    let second = tmp("config-second");
+    let out = second.display().to_string();
+    let from = file.display().to_string();
+    run_ok(
+        &[
+            "train",
+            "--config",
+            &from,
+            "--seed",
+            "7",
+            "--bias-states",
+            "3",
+            "--quiet",
+            "--out",
+            &out,
+        ]
+        .map(String::from),
+    );
+    let (a, b) = (
+        opac::config::RunConfig::read(&first).unwrap(),
+        opac::config::RunConfig::read(&second).unwrap(),
+    );
+    assert_eq!((b.seed, b.spec.lr, b.steps), (7, 0.001, 300));
+    assert_eq!(
+        b.bias.map(|x| (x.every, x.states, x.episodes)),
+        Some((300, 3, 1))
+    );
+    let same_but = opac::config::RunConfig {
+        seed: a.seed,
+        bias: a.bias,
+        ..b.clone()
+    };
+    assert_eq!(same_but, a, "only the flags given differ");
+
+    let gone = tmp("config-gone");
+    let missing = tmp("config-missing").join("config.json");
+    let garbled = tmp("config-garbled");
+    std::fs::create_dir_all(&garbled).unwrap();
+    std::fs::write(garbled.join("config.json"), "{\"env\": 3}").unwrap();
+    for (extra, needle) in [
+        (
+            vec!["--config", missing.to_str().unwrap()],
+            "config.json: No such file",
+        ),
+        (
+            vec!["--config", garbled.join("config.json").to_str().unwrap()],
+            "config.json",
+        ),
+        (
+            vec!["--config", &from, "--algo", "sac"],
+            "'--config <FILE>' cannot be used with '--algo <ALGO>'",
+        ),
+        (
+            vec!["--config", &from, "--hidden", "0"],
+            "--hidden needs at least one layer",
+        ),
+    ] {
+        let mut argv = vec!["train", "--quiet", "--out", gone.to_str().unwrap()];
+        argv.extend(extra);
+        assert_refused(&opac(&argv, &[]), needle);
+        assert!(!gone.exists(), "{argv:?} wrote {}", gone.display());
+    }
+    for d in [first, second, garbled] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}
+
 #[test]
 fn an_existing_run_is_refused_and_left_intact_unless_forced() {
     let out = tmp("exists");

@@ -1342,6 +1342,7 @@ fn sweep_json_reads_are_typed_errors_or_correct() {
         vec![0, u64::MAX],
         2_000,
         vec!["--eval-every".into(), "500".into()],
+        Ok,
     )
     .unwrap();
     let written = record_plan(&plan, &d.case).unwrap();

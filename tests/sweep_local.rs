@@ -68,15 +68,37 @@ fn runs_every_run_at_most_jobs_at_a_time_then_skips_them() {
                 .exists());
         }
     }
-    // The variant's flags and the pass-through flags reached the trainer.
+    // The trainer was handed the run's configuration: the variant's preset with its
+    // critics and rule, the run's task, seed and steps, and the pass-through settings.
     let ablation = calls
         .iter()
         .find(|c| c.2.contains("td3-3-mst") && c.2.ends_with("seed-1"))
         .unwrap();
-    assert!(ablation
-        .3
-        .contains("--env Toy-v0 --algo td3 --critics 3 --target-rule mst --steps 300 --seed 1"));
-    assert!(ablation.3.ends_with("--eval-every 100"), "{}", ablation.3);
+    let config = out.join("configs/td3-3-mst/Toy-v0/seed-1.json");
+    assert_eq!(
+        ablation.3,
+        format!("--config {} --out {}", config.display(), ablation.2)
+    );
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&config).unwrap()).unwrap();
+    for (key, want) in [
+        ("env", serde_json::json!("Toy-v0")),
+        ("algo", serde_json::json!("td3")),
+        ("critics", serde_json::json!(3)),
+        ("target_rule", serde_json::json!("mst")),
+        ("seed", serde_json::json!(1)),
+        ("steps", serde_json::json!(300)),
+        ("eval_every", serde_json::json!(100)),
+        // TD3's preset (Table 4), untouched by the flags.
+        ("batch_size", serde_json::json!(100)),
+    ] {
+        assert_eq!(cfg[key], want, "{key}");
+    }
+    assert_eq!(
+        std::fs::read_to_string(&config).unwrap(),
+        std::fs::read_to_string(out.join("td3-3-mst/Toy-v0/seed-1/config.json")).unwrap(),
+        "the run's config.json is the one it was handed"
+    );
     let manifest: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(manifest["runs"].as_array().unwrap().len(), 6);
@@ -301,11 +323,16 @@ fn bad_input_is_refused_with_a_message() {
     let cases: Vec<(Vec<String>, &str)> = vec![
         (
             base(&[], &["--seed", "3"]),
-            "--seed cannot be passed through to `opac train`: the sweep sets it from --seeds",
+            "unexpected argument '--seed' found (the sweep sets --env, --algo, --seed, \
+             --steps and --out of each run itself",
         ),
         (
             base(&[], &["--critics=4"]),
-            "name the critic count in the label",
+            "its --algos labels name critic counts and rules, e.g. sac-3",
+        ),
+        (
+            base(&[], &["--batch-size", "0"]),
+            "opac/Toy-v0/seed-0: --batch-size must",
         ),
         (base(&["--jobs", "0"], &[]), "--jobs must be at least 1"),
         (
@@ -350,7 +377,7 @@ fn bad_input_is_refused_with_a_message() {
         ),
         (
             base(&[], &["--lrr", "3"]),
-            "not flags of `opac train`: unexpected argument '--lrr'",
+            "not settings of `opac train` a sweep passes on: unexpected argument '--lrr'",
         ),
         (
             base(&[], &["--lr", "fast"]),

@@ -1,7 +1,7 @@
 //! `opac sweep`: every (algorithm, task, seed) as its own `opac train` run, locally or
 //! as a Slurm job array.
 
-use super::train::TrainArgs;
+use super::train::{ReportFlags, RunOverrides};
 use crate::cli::flags::{flag, with_flag};
 use crate::experiments::plan::{parse_seeds, parse_tasks, parse_variants, Plan, PlanError};
 use crate::experiments::slurm::{self, SlurmError, SlurmOptions, Submitted};
@@ -13,10 +13,11 @@ use std::time::Duration;
 /// Flags of `opac sweep`.
 #[derive(Debug, Args)]
 #[command(after_help = "\
-Flags after `--` go to every `opac train` unchanged, e.g.
+Flags after `--` are settings of `opac train` that every run shares, e.g.
   opac sweep --algos opac,sac,td3,tadd --envs Hopper-v5 --seeds 0..5 --steps 1000000 \\
       --out runs/fig3 --jobs 4 -- --eval-every 5000 --eval-episodes 50
-Run folders: OUT/<label>/<task>/seed-<s>. Re-running the same command skips finished runs
+Run folders: OUT/<label>/<task>/seed-<s>; each starts from OUT/configs/<label>/<task>/
+seed-<s>.json (opac train --config), which the sweep resolves once. Re-running the same command skips finished runs
 and resumes interrupted ones from their last checkpoint.")]
 pub struct SweepArgs {
     /// Algorithm labels, comma-separated: opac, sac, td3, tadd, with an optional critic
@@ -88,21 +89,34 @@ pub struct SweepArgs {
     pub train_args: Vec<String>,
 }
 
-/// Parses the pass-through flags as `opac train` would, so that a misspelt flag stops the
-/// sweep here instead of failing every run.
-fn check_train_flags(flags: &[String]) -> anyhow::Result<()> {
-    use clap::{Args, Command};
-    let cmd = TrainArgs::augment_args(Command::new("opac train").no_binary_name(true));
-    cmd.try_get_matches_from(flags).map_err(|e| {
+/// Reads the pass-through flags as the settings and report flags of `opac train` they
+/// are, so that a
+/// misspelt flag, or one the sweep sets per run, stops the sweep here instead of
+/// failing every run.
+fn parse_settings(flags: &[String]) -> anyhow::Result<(RunOverrides, ReportFlags)> {
+    use clap::{Args, Command, FromArgMatches};
+    let cmd = Command::new("opac train").no_binary_name(true);
+    let cmd = ReportFlags::augment_args(RunOverrides::augment_args(cmd));
+    let refused = |e: clap::Error| {
         let text = e.render().to_string();
         let first = text
             .lines()
             .next()
             .unwrap_or_default()
-            .trim_start_matches("error: ");
-        anyhow::anyhow!("the flags after `--` are not flags of `opac train`: {first}")
-    })?;
-    Ok(())
+            .trim_start_matches("error: ")
+            .to_string();
+        anyhow::anyhow!(
+            "the flags after `--` are not settings of `opac train` a sweep passes on: \
+             {first} (the sweep sets --env, --algo, --seed, --steps and --out of each run \
+             itself, and its --algos labels name critic counts and rules, e.g. sac-3 or \
+             td3-3-mst; see `opac train --help`)"
+        )
+    };
+    let matches = cmd.try_get_matches_from(flags).map_err(refused)?;
+    Ok((
+        RunOverrides::from_arg_matches(&matches).map_err(refused)?,
+        ReportFlags::from_arg_matches(&matches).map_err(refused)?,
+    ))
 }
 
 /// An error whose message starts with the setting `field` names, with that name shown
@@ -139,15 +153,24 @@ fn slurm_flagged(e: SlurmError) -> anyhow::Error {
 
 /// Runs `opac sweep`: here, as one Slurm array task, or as a submitted job array.
 pub fn run(args: SweepArgs) -> anyhow::Result<()> {
+    let (settings, report) = parse_settings(&args.train_args)?;
     let plan = Plan::new(
         parse_variants(&args.algos)?,
         parse_tasks(&args.envs)?,
         parse_seeds(&args.seeds)?,
         args.steps,
         args.train_args,
+        |mut cfg| {
+            settings.apply(&mut cfg).map_err(|e| e.to_string())?;
+            // Checked here as well as by the plan, to name the setting by its flag.
+            cfg.spec
+                .check()
+                .map_err(|e| with_flag(e.field(), e).to_string())?;
+            Ok(cfg)
+        },
     )
-    .map_err(plan_flagged)?;
-    check_train_flags(&plan.train_args)?;
+    .map_err(plan_flagged)?
+    .reporting_with(report.args());
     let exe = Trainer::current_exe()?;
     // Absolute, so that a Slurm script finds it from any working folder.
     let test_trainer = args

@@ -13,9 +13,13 @@ use clap::Args;
 use std::path::PathBuf;
 
 /// Flags of `opac train`. Hyper-parameters left out take the preset of `--algo`
-/// (Table 4 of the paper).
+/// (Table 4 of the paper), or the values of `--config`.
 #[derive(Debug, Args, Default)]
 pub struct TrainArgs {
+    /// Start from this configuration (a run folder's config.json, or one `opac sweep`
+    /// wrote) instead of the preset of --algo; the flags given change it.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["algo", "resume"])]
+    pub config: Option<PathBuf>,
     /// Task id (see `crate::envs::all_tasks`), e.g. InvertedPendulum-v5 or PointReach-v0.
     #[arg(long)]
     pub env: Option<String>,
@@ -34,27 +38,70 @@ pub struct TrainArgs {
     /// Seed of the networks, the replay and the environment [default: 0].
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Evaluate every this many steps (and at the end) [default: 5000].
-    #[arg(long)]
-    pub eval_every: Option<usize>,
-    /// Episodes per evaluation [default: 50].
-    #[arg(long)]
-    pub eval_episodes: Option<usize>,
     /// The run folder.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Checkpoint every this many steps (and at the end) [default: 10000].
-    #[arg(long)]
-    pub checkpoint_every: Option<usize>,
-    /// Write a train.csv row every this many steps [default: 1000].
-    #[arg(long)]
-    pub log_every: Option<usize>,
     /// Continue the run in this folder from its last checkpoint, with its config.json.
     #[arg(long)]
     pub resume: Option<PathBuf>,
     /// Replace a run already in --out.
     #[arg(long)]
     pub force: bool,
+    /// The settings every run of a sweep shares.
+    #[command(flatten)]
+    pub settings: RunOverrides,
+    /// How the run reports.
+    #[command(flatten)]
+    pub report: ReportFlags,
+    /// Stop after this step without a final checkpoint, as if killed (testing aid).
+    #[arg(long, hide = true)]
+    pub stop_after: Option<usize>,
+}
+
+/// How a run reports, which changes nothing it computes: flags of `opac train` that a
+/// sweep gives every start and resume.
+#[derive(Debug, Args, Default, Clone)]
+pub struct ReportFlags {
+    /// Also write TensorBoard event files to the run folder's tb/ (CleanRL's tags). A
+    /// resumed run whose folder has tb/ goes on writing it without the flag.
+    #[arg(long)]
+    pub tensorboard: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl ReportFlags {
+    /// The flags, as `opac train` reads them.
+    pub fn args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if self.tensorboard {
+            args.push("--tensorboard".to_string());
+        }
+        if self.quiet {
+            args.push("--quiet".to_string());
+        }
+        args
+    }
+}
+
+/// The settings of a run other than its task, algorithm, critics, rule, seed, budget and
+/// folder: each a flag of `opac train` and of the flags `opac sweep` passes through, and
+/// each a field of [`RunConfig`] or its [`Spec`], which hold the defaults.
+#[derive(Debug, Args, Default, Clone)]
+pub struct RunOverrides {
+    /// Evaluate every this many steps (and at the end) [default: 5000].
+    #[arg(long)]
+    pub eval_every: Option<usize>,
+    /// Episodes per evaluation [default: 50].
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// Checkpoint every this many steps (and at the end) [default: 10000].
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    /// Write a train.csv row every this many steps [default: 1000].
+    #[arg(long)]
+    pub log_every: Option<usize>,
     /// Threads for the matrix products [default: 1]. Results are reproducible for a
     /// fixed thread count.
     #[arg(long)]
@@ -144,30 +191,18 @@ pub struct TrainArgs {
     /// Most steps per bias rollout; the task's time limit is ignored [default: 1000].
     #[arg(long, value_name = "H")]
     pub bias_horizon: Option<usize>,
-    /// Also write TensorBoard event files to the run folder's tb/ (CleanRL's tags). A
-    /// resumed run whose folder has tb/ goes on writing it without the flag.
-    #[arg(long)]
-    pub tensorboard: bool,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Stop after this step without a final checkpoint, as if killed (testing aid).
-    #[arg(long, hide = true)]
-    pub stop_after: Option<usize>,
 }
 
-impl TrainArgs {
-    /// The flags that shape a run, by name, when set (refused with --resume).
-    fn run_flags(&self) -> Vec<&'static str> {
+impl RunOverrides {
+    /// The flags given that shape a run, by name (`--threads` only sizes the pool).
+    fn given(&self) -> Vec<&'static str> {
         let mut set = Vec::new();
         macro_rules! check {
             ($($field:ident => $flag:literal),* $(,)?) => {
                 $(if self.$field.is_some() { set.push($flag); })*
             };
         }
-        check!(env => "--env", algo => "--algo", critics => "--critics",
-            target_rule => "--target-rule", steps => "--steps", seed => "--seed",
-            eval_every => "--eval-every", eval_episodes => "--eval-episodes", out => "--out",
+        check!(eval_every => "--eval-every", eval_episodes => "--eval-episodes",
             checkpoint_every => "--checkpoint-every", log_every => "--log-every",
             random_steps => "--random-steps", learning_starts => "--learning-starts",
             batch_size => "--batch-size", hidden => "--hidden",
@@ -181,9 +216,6 @@ impl TrainArgs {
             reward_scale => "--reward-scale", bias_every => "--bias-every",
             bias_states => "--bias-states", bias_episodes => "--bias-episodes",
             bias_horizon => "--bias-horizon");
-        if self.force {
-            set.push("--force");
-        }
         if self.fixed_alpha {
             set.push("--fixed-alpha");
         }
@@ -193,21 +225,13 @@ impl TrainArgs {
         set
     }
 
-    /// The resolved configuration: the preset of `--algo`, then every flag given.
-    pub fn config(&self) -> anyhow::Result<CheckedRunConfig> {
-        let Some(env) = &self.env else {
-            bail!(
-                "--env is required (known tasks: {})",
-                crate::envs::all_tasks().join(", ")
-            );
-        };
-        let algo = self.algo.unwrap_or(Algo::Opac);
-        let mut spec = Spec::preset(algo);
+    /// Changes `cfg` by every flag given; the rest of it stays as it is.
+    pub fn apply(&self, cfg: &mut RunConfig) -> anyhow::Result<()> {
+        let spec = &mut cfg.spec;
         macro_rules! set {
             ($($field:ident),*) => { $(if let Some(v) = &self.$field { spec.$field = v.clone(); })* };
         }
         set!(
-            critics,
             random_steps,
             learning_starts,
             batch_size,
@@ -226,9 +250,6 @@ impl TrainArgs {
             log_std_min,
             log_std_max
         );
-        if let Some(r) = self.target_rule {
-            spec.target_rule = r;
-        }
         if let Some(a) = self.alpha {
             spec.init_alpha = a;
         }
@@ -247,39 +268,97 @@ impl TrainArgs {
         if let Some(l) = self.alpha_loss {
             spec.alpha_loss = l;
         }
-        let Some(steps) = self.steps else {
-            bail!("--steps is required");
-        };
-        let mut cfg = RunConfig::new(env, spec, self.seed.unwrap_or(0), steps);
-        if let Some(v) = self.eval_every {
-            cfg.eval_every = v;
+        macro_rules! set_run {
+            ($($field:ident),*) => { $(if let Some(v) = self.$field { cfg.$field = v; })* };
         }
-        if let Some(v) = self.eval_episodes {
-            cfg.eval_episodes = v;
-        }
-        if let Some(v) = self.checkpoint_every {
-            cfg.checkpoint_every = v;
-        }
-        if let Some(v) = self.log_every {
-            cfg.log_every = v;
-        }
-        if let Some(v) = self.threads {
-            cfg.threads = v;
-        }
-        cfg.store_states = self.store_states;
-        if let Some(every) = self.bias_every {
-            let mut b = BiasConfig::new(every);
-            b.states = self.bias_states.unwrap_or(b.states);
-            b.episodes = self.bias_episodes.unwrap_or(b.episodes);
-            b.horizon = self.bias_horizon.unwrap_or(b.horizon);
-            cfg.bias = Some(b);
+        set_run!(
+            eval_every,
+            eval_episodes,
+            checkpoint_every,
+            log_every,
+            threads
+        );
+        if self.store_states {
             cfg.store_states = true;
-        } else if self.bias_states.is_some()
-            || self.bias_episodes.is_some()
-            || self.bias_horizon.is_some()
-        {
-            bail!("--bias-states, --bias-episodes and --bias-horizon need --bias-every");
         }
+        if let Some(every) = self.bias_every {
+            cfg.bias = Some(BiasConfig::new(every));
+        }
+        match &mut cfg.bias {
+            Some(b) => {
+                b.states = self.bias_states.unwrap_or(b.states);
+                b.episodes = self.bias_episodes.unwrap_or(b.episodes);
+                b.horizon = self.bias_horizon.unwrap_or(b.horizon);
+                cfg.store_states = true;
+            }
+            None if self.bias_states.is_some()
+                || self.bias_episodes.is_some()
+                || self.bias_horizon.is_some() =>
+            {
+                bail!("--bias-states, --bias-episodes and --bias-horizon need --bias-every");
+            }
+            None => {}
+        }
+        Ok(())
+    }
+}
+
+impl TrainArgs {
+    /// The flags that shape a run, by name, when set (refused with --resume).
+    fn run_flags(&self) -> Vec<&'static str> {
+        let mut set = Vec::new();
+        macro_rules! check {
+            ($($field:ident => $flag:literal),* $(,)?) => {
+                $(if self.$field.is_some() { set.push($flag); })*
+            };
+        }
+        check!(config => "--config", env => "--env", algo => "--algo",
+            critics => "--critics", target_rule => "--target-rule", steps => "--steps",
+            seed => "--seed", out => "--out");
+        if self.force {
+            set.push("--force");
+        }
+        set.extend(self.settings.given());
+        set
+    }
+
+    /// The resolved configuration: `--config`'s or the preset of `--algo`, then every
+    /// flag given.
+    pub fn config(&self) -> anyhow::Result<CheckedRunConfig> {
+        let mut cfg = match &self.config {
+            Some(path) => RunConfig::read_file(path)?,
+            None => {
+                let Some(env) = &self.env else {
+                    bail!(
+                        "--env is required (known tasks: {})",
+                        crate::envs::all_tasks().join(", ")
+                    );
+                };
+                let Some(steps) = self.steps else {
+                    bail!("--steps is required");
+                };
+                let spec = Spec::preset(self.algo.unwrap_or(Algo::Opac));
+                RunConfig::new(env, spec, self.seed.unwrap_or(0), steps)
+            }
+        };
+        // The run is made by this build, whatever the file it started from says.
+        cfg.crate_version = env!("CARGO_PKG_VERSION").to_string();
+        if let Some(env) = &self.env {
+            cfg.env = env.clone();
+        }
+        if let Some(steps) = self.steps {
+            cfg.steps = steps;
+        }
+        if let Some(seed) = self.seed {
+            cfg.seed = seed;
+        }
+        if let Some(c) = self.critics {
+            cfg.spec.critics = c;
+        }
+        if let Some(r) = self.target_rule {
+            cfg.spec.target_rule = r;
+        }
+        self.settings.apply(&mut cfg)?;
         check_config(cfg).map_err(flagged)
     }
 }
@@ -318,7 +397,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             );
         }
         let cfg = RunConfig::read(dir)?;
-        set_threads(args.threads.unwrap_or(cfg.threads))?;
+        set_threads(args.settings.threads.unwrap_or(cfg.threads))?;
         (Trainer::resume(dir).map_err(flagged)?, dir.clone())
     } else {
         let cfg = args.config()?;
@@ -332,12 +411,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         )
     };
     let tb_dir = dir.join(crate::run_folder::TENSORBOARD);
-    if args.tensorboard || tb_dir.is_dir() {
+    if args.report.tensorboard || tb_dir.is_dir() {
         let tb = TensorBoard::open(&dir, trainer.step())
             .with_context(|| format!("opening {}", tb_dir.display()))?;
         trainer.observe(Box::new(tb));
     }
-    if !args.quiet {
+    if !args.report.quiet {
         trainer.observe(Box::new(crate::cli::progress::TrainBar::stderr()));
     }
     let last = trainer.run(&opts)?;

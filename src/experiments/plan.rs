@@ -8,6 +8,7 @@
 //! differ from the algorithm's preset, so `sac-2` and `opac-3-mst` are just `sac` and
 //! `opac`.
 
+use crate::config::{RunConfig, Spec};
 use crate::targets::{RuleKind, TargetRule};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
@@ -63,13 +64,13 @@ pub enum PlanError {
     /// A step budget of zero.
     #[error("steps must be positive")]
     ZeroSteps,
-    /// A pass-through flag of `opac train` that the sweep sets per run itself.
-    #[error("{flag} cannot be passed through to `opac train`: {reason}")]
-    ReservedFlag {
-        /// The `opac train` flag, without any `=value`.
-        flag: String,
-        /// Why the sweep keeps it to itself.
-        reason: &'static str,
+    /// A run whose configuration the caller's settings could not make.
+    #[error("{run}: {reason}")]
+    BadSettings {
+        /// The run, `label/task/seed-s`.
+        run: String,
+        /// Why its settings were refused.
+        reason: String,
     },
 }
 
@@ -179,17 +180,13 @@ impl Variant {
         label
     }
 
-    /// The `opac train` flags that select this variant.
-    pub fn train_flags(&self) -> Vec<String> {
-        let (critics, rule) = preset_of(self.algo);
-        let mut flags = vec!["--algo".to_string(), self.algo.name().to_string()];
-        if self.critics != critics {
-            flags.extend(["--critics".to_string(), self.critics.to_string()]);
-        }
-        if self.rule != rule {
-            flags.extend(["--target-rule".to_string(), self.rule.to_string()]);
-        }
-        flags
+    /// The engine's settings of this variant: its algorithm's preset (Table 4) with its
+    /// critic count and rule.
+    pub fn spec(&self) -> Spec {
+        let mut spec = Spec::preset(self.algo);
+        spec.critics = self.critics;
+        spec.target_rule = self.rule;
+        spec
     }
 }
 
@@ -284,42 +281,6 @@ fn split_list<'a>(list: &'a str, what: &'static str) -> Result<Vec<&'a str>, Pla
     Ok(items)
 }
 
-/// Flags of `opac train` the sweep sets per run, so a pass-through copy would contradict
-/// it.
-const RESERVED: [(&str, &str); 10] = [
-    ("--env", "the sweep sets it from --envs"),
-    ("--algo", "the sweep sets it from --algos"),
-    (
-        "--critics",
-        "name the critic count in the label, e.g. sac-3",
-    ),
-    (
-        "--target-rule",
-        "name the rule in the label, e.g. td3-3-mst",
-    ),
-    ("--seed", "the sweep sets it from --seeds"),
-    ("--steps", "the sweep sets it from its own --steps"),
-    ("--out", "the sweep sets it from its own --out"),
-    ("--resume", "the sweep resumes interrupted runs itself"),
-    ("--force", "the sweep never overwrites a run"),
-    ("--help", "see `opac train --help`"),
-];
-
-/// Refuses pass-through flags that the sweep sets itself, in either `--flag value` or
-/// `--flag=value` form.
-pub fn check_train_args(args: &[String]) -> Result<(), PlanError> {
-    for arg in args {
-        let flag = arg.split_once('=').map_or(arg.as_str(), |(f, _)| f);
-        if let Some((flag, reason)) = RESERVED.iter().find(|(r, _)| *r == flag) {
-            return Err(PlanError::ReservedFlag {
-                flag: flag.to_string(),
-                reason,
-            });
-        }
-    }
-    Ok(())
-}
-
 /// One run of a sweep.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct RunSpec {
@@ -346,7 +307,7 @@ impl RunSpec {
 }
 
 /// A sweep: every (variant, task, seed), in that nesting order, which is also the order
-/// of the Slurm array indices.
+/// of the Slurm array indices, each with the configuration its `opac train` is handed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
     /// The algorithm variants, outermost in the run order.
@@ -357,19 +318,28 @@ pub struct Plan {
     pub seeds: Vec<u64>,
     /// Environment steps per run.
     pub steps: u64,
-    /// Flags passed to every `opac train` unchanged.
+    /// The settings every run shares, as `opac train` flags: what `sweep.json` records,
+    /// so that a later call into the folder is checked against them.
     pub train_args: Vec<String>,
+    /// Flags of `opac train` that shape nothing a run computes (its progress output, its
+    /// TensorBoard files), given to every start and resume.
+    pub report_args: Vec<String>,
+    /// Each run, in run order, with its configuration.
+    configs: Vec<(RunSpec, RunConfig)>,
 }
 
 impl Plan {
-    /// A sweep of every (variant, task, seed); refuses empty lists, zero steps and
-    /// pass-through flags the sweep sets itself ([`check_train_args`]).
+    /// A sweep of every (variant, task, seed); refuses empty lists and zero steps. Each
+    /// run's configuration is its variant's preset ([`Variant::spec`]) on its task, seed
+    /// and steps, with the default cadences of [`RunConfig::new`], changed by `configure`
+    /// (the caller applies `train_args` there) and checked by [`Spec::check`].
     pub fn new(
         variants: Vec<Variant>,
         tasks: Vec<String>,
         seeds: Vec<u64>,
         steps: u64,
         train_args: Vec<String>,
+        mut configure: impl FnMut(RunConfig) -> Result<RunConfig, String>,
     ) -> Result<Self, PlanError> {
         if variants.is_empty() {
             return Err(PlanError::EmptyList { what: "algorithm" });
@@ -383,69 +353,98 @@ impl Plan {
         if steps == 0 {
             return Err(PlanError::ZeroSteps);
         }
-        check_train_args(&train_args)?;
+        let mut configs = Vec::with_capacity(variants.len() * tasks.len() * seeds.len());
+        for variant in &variants {
+            for task in &tasks {
+                for &seed in &seeds {
+                    let run = RunSpec {
+                        variant: *variant,
+                        task: task.clone(),
+                        seed,
+                    };
+                    let bad = |reason: String| PlanError::BadSettings {
+                        run: run.name(),
+                        reason,
+                    };
+                    let base = RunConfig::new(task, variant.spec(), seed, steps as usize);
+                    let cfg = configure(base).map_err(bad)?;
+                    cfg.spec.check().map_err(|e| bad(e.to_string()))?;
+                    configs.push((run, cfg));
+                }
+            }
+        }
         Ok(Plan {
             variants,
             tasks,
             seeds,
             steps,
             train_args,
+            report_args: Vec::new(),
+            configs,
         })
+    }
+
+    /// The plan with `args` given to every start and resume ([`Plan::report_args`]).
+    pub fn reporting_with(mut self, args: Vec<String>) -> Self {
+        self.report_args = args;
+        self
     }
 
     /// Every run, variants outermost and seeds innermost: the Slurm array order.
     pub fn runs(&self) -> Vec<RunSpec> {
-        let mut runs = Vec::with_capacity(self.len());
-        for variant in &self.variants {
-            for task in &self.tasks {
-                for &seed in &self.seeds {
-                    runs.push(RunSpec {
-                        variant: *variant,
-                        task: task.clone(),
-                        seed,
-                    });
-                }
-            }
-        }
-        runs
+        self.configs.iter().map(|(run, _)| run.clone()).collect()
+    }
+
+    /// The configuration `run` is started with, if it is a run of this plan.
+    pub fn config(&self, run: &RunSpec) -> Option<&RunConfig> {
+        self.configs.iter().find(|(r, _)| r == run).map(|(_, c)| c)
     }
 
     /// The number of runs: variants x tasks x seeds.
     pub fn len(&self) -> usize {
-        self.variants.len() * self.tasks.len() * self.seeds.len()
+        self.configs.len()
     }
 
     /// Whether the sweep has no runs (never, for a plan made by [`Plan::new`]).
     pub fn is_empty(&self) -> bool {
-        self.len() == 0
+        self.configs.is_empty()
     }
 
-    /// The arguments (after the program name) of the `opac train` that starts `run` in
-    /// `dir` from scratch.
-    pub fn fresh_args(&self, run: &RunSpec, dir: &Path) -> Vec<String> {
-        let mut args = vec!["train".to_string(), "--env".to_string(), run.task.clone()];
-        args.extend(run.variant.train_flags());
-        args.extend([
-            "--steps".to_string(),
-            self.steps.to_string(),
-            "--seed".to_string(),
-            run.seed.to_string(),
+    /// The arguments (after the program name) of the `opac train` that starts `run` from
+    /// scratch in its folder below `out`, from its configuration file there
+    /// ([`config_path`]).
+    pub fn fresh_args(&self, run: &RunSpec, out: &Path) -> Vec<String> {
+        let mut args = vec![
+            "train".to_string(),
+            "--config".to_string(),
+            config_path(out, run).display().to_string(),
             "--out".to_string(),
+            out.join(run.rel_dir()).display().to_string(),
+        ];
+        args.extend(self.report_args.iter().cloned());
+        args
+    }
+
+    /// The arguments of the `opac train` that continues the run in `dir` from its last
+    /// checkpoint, with the settings in its `config.json`.
+    pub fn resume_args(&self, dir: &Path) -> Vec<String> {
+        let mut args = vec![
+            "train".to_string(),
+            "--resume".to_string(),
             dir.display().to_string(),
-        ]);
-        args.extend(self.train_args.iter().cloned());
+        ];
+        args.extend(self.report_args.iter().cloned());
         args
     }
 }
 
-/// The arguments of the `opac train` that continues the run in `dir` from its last
-/// checkpoint, with the settings in its `config.json`.
-pub fn resume_args(dir: &Path) -> Vec<String> {
-    vec![
-        "train".to_string(),
-        "--resume".to_string(),
-        dir.display().to_string(),
-    ]
+/// The folder, below the sweep folder, of the configuration each run is started with.
+pub const CONFIGS: &str = "configs";
+
+/// Where the sweep below `out` keeps the configuration `run` is started with:
+/// `out/configs/<label>/<task>/seed-<s>.json`, in `config.json`'s format.
+pub fn config_path(out: &Path, run: &RunSpec) -> PathBuf {
+    out.join(CONFIGS).join(run.rel_dir().with_extension("json"))
 }
 
 #[cfg(test)]
@@ -472,14 +471,22 @@ mod tests {
     }
 
     #[test]
-    fn variant_flags_name_only_what_differs() {
-        let flags = |s: &str| Variant::parse(s).unwrap().train_flags().join(" ");
-        assert_eq!(flags("sac"), "--algo sac");
-        assert_eq!(flags("sac-3"), "--algo sac --critics 3");
-        assert_eq!(
-            flags("td3-3-mst"),
-            "--algo td3 --critics 3 --target-rule mst"
-        );
+    fn a_variants_spec_is_its_preset_with_its_critics_and_rule() {
+        for label in ["sac", "sac-3", "td3-3-mst", "opac-4", "tadd"] {
+            let v = Variant::parse(label).unwrap();
+            let spec = v.spec();
+            assert_eq!(
+                (spec.critics, spec.target_rule),
+                (v.critics, v.rule),
+                "{label}"
+            );
+            let preset = Spec::preset(v.algo);
+            assert_eq!(
+                (spec.lr, spec.batch_size, spec.policy_delay),
+                (preset.lr, preset.batch_size, preset.policy_delay),
+                "{label}"
+            );
+        }
     }
 
     #[test]
@@ -563,14 +570,21 @@ mod tests {
         }
     }
 
+    /// A caller's settings as the command line would apply them: here, one cadence.
+    fn every_50(mut cfg: RunConfig) -> Result<RunConfig, String> {
+        cfg.eval_every = 50;
+        Ok(cfg)
+    }
+
     #[test]
-    fn plan_expands_in_order_and_refuses_reserved_flags() {
+    fn plan_expands_in_order_with_each_runs_configuration() {
         let plan = Plan::new(
             parse_variants("opac,sac-3").unwrap(),
             parse_tasks("A-v5,B-v5").unwrap(),
             vec![0, 1],
             100,
             vec!["--eval-every".into(), "50".into()],
+            every_50,
         )
         .unwrap();
         let names: Vec<String> = plan.runs().iter().map(RunSpec::name).collect();
@@ -578,31 +592,73 @@ mod tests {
         assert_eq!(names[0], "opac/A-v5/seed-0");
         assert_eq!(names[3], "opac/B-v5/seed-1");
         assert_eq!(names[7], "sac-3/B-v5/seed-1");
-        let run = &plan.runs()[4];
+        let run = &plan.runs()[5];
         assert_eq!(
-            plan.fresh_args(run, Path::new("/o/sac-3/A-v5/seed-0"))
-                .join(" "),
-            "train --env A-v5 --algo sac --critics 3 --steps 100 --seed 0 \
-             --out /o/sac-3/A-v5/seed-0 --eval-every 50"
+            plan.fresh_args(run, Path::new("/o")).join(" "),
+            "train --config /o/configs/sac-3/A-v5/seed-1.json --out /o/sac-3/A-v5/seed-1"
         );
-        for flag in ["--seed", "--out=/x", "--critics", "--resume"] {
-            let err = Plan::new(
-                plan.variants.clone(),
-                plan.tasks.clone(),
-                vec![0],
-                100,
-                vec![flag.to_string()],
-            )
-            .unwrap_err();
-            assert!(matches!(err, PlanError::ReservedFlag { .. }), "{flag}");
-        }
+        let cfg = plan.config(run).unwrap();
+        assert_eq!((cfg.env.as_str(), cfg.seed, cfg.steps), ("A-v5", 1, 100));
+        assert_eq!((cfg.spec.algo, cfg.spec.critics), (Algo::Sac, 3));
+        assert_eq!(cfg.eval_every, 50);
+        let stranger = RunSpec {
+            seed: 9,
+            ..run.clone()
+        };
+        assert_eq!(plan.config(&stranger), None);
+    }
+
+    #[test]
+    fn settings_the_caller_or_the_spec_refuses_name_the_run() {
+        let refuse = |_: RunConfig| Err("--lr must be positive".to_string());
+        let err = Plan::new(
+            parse_variants("sac").unwrap(),
+            vec!["A-v5".into()],
+            vec![3],
+            100,
+            vec![],
+            refuse,
+        )
+        .unwrap_err();
+        assert_eq!(err.to_string(), "sac/A-v5/seed-3: --lr must be positive");
+        let no_hidden = |mut cfg: RunConfig| {
+            cfg.spec.hidden.clear();
+            Ok(cfg)
+        };
+        let err = Plan::new(
+            parse_variants("td3").unwrap(),
+            vec!["A-v5".into()],
+            vec![0],
+            100,
+            vec![],
+            no_hidden,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&err, PlanError::BadSettings { run, .. } if run == "td3/A-v5/seed-0"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn a_plan_refuses_zero_steps() {
+        let plan = Plan::new(
+            parse_variants("opac").unwrap(),
+            vec!["A-v5".into()],
+            vec![0],
+            10,
+            vec![],
+            Ok,
+        )
+        .unwrap();
         assert!(matches!(
             Plan::new(
                 plan.variants.clone(),
                 plan.tasks.clone(),
                 vec![0],
                 0,
-                vec![]
+                vec![],
+                Ok
             ),
             Err(PlanError::ZeroSteps)
         ));

@@ -477,6 +477,7 @@ mod tests {
             vec![0, 1],
             1000,
             vec!["--eval-every".into(), "100".into()],
+            Ok,
         )
         .unwrap();
         let opts = SlurmOptions {

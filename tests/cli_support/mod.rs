@@ -33,7 +33,8 @@ impl Drop for Scratch {
 }
 
 /// A stand-in for `opac train` that honours the run-folder contract: it refuses an
-/// existing folder without `--resume`/`--force`, writes `config.json`, and every
+/// existing folder without `--resume`/`--force`, writes `config.json` (a copy of
+/// `--config FILE` where given, as the sweep hands a run its configuration), and every
 /// 100 steps (after sleeping `$FAKE_SLEEP` seconds) appends an evaluation, a checkpoint
 /// and `status.json`; `--resume DIR` continues from the checkpoint. It fails on the seed
 /// `$FAKE_FAIL_SEED`, and logs each call with start and end times (ns) to `$FAKE_LOG`.
@@ -43,9 +44,10 @@ set -eu
 [ "$1" = train ] || { echo "fake trainer: expected 'train', got '$1'" >&2; exit 64; }
 shift
 all="$*"
-resume=""; force=""; out=""; extra=""
+resume=""; force=""; out=""; extra=""; config=""
 while [ $# -gt 0 ]; do
   case "$1" in
+    --config) config=$2; shift 2;;
     --env) env=$2; shift 2;;
     --algo) algo=$2; shift 2;;
     --critics) critics=$2; shift 2;;
@@ -72,8 +74,15 @@ else
   mkdir -p "$out"
   # Every file is written to a temporary and renamed, as the real trainer does, so a
   # kill never leaves a half-written one.
-  printf '{"env": "%s", "algo": "%s", "seed": %s, "steps": %s, "extra": "%s"}\n' \
-    "$env" "$algo" "$seed" "$steps" "${extra# }" > "$out/config.tmp" && mv "$out/config.tmp" "$out/config.json"
+  if [ -n "$config" ]; then
+    steps=$(sed -n 's/.*"steps": *\([0-9]*\).*/\1/p' "$config")
+    seed=$(sed -n 's/.*"seed": *\([0-9]*\).*/\1/p' "$config")
+    cp "$config" "$out/config.tmp"
+  else
+    printf '{"env": "%s", "algo": "%s", "seed": %s, "steps": %s, "extra": "%s"}\n' \
+      "$env" "$algo" "$seed" "$steps" "${extra# }" > "$out/config.tmp"
+  fi
+  mv "$out/config.tmp" "$out/config.json"
   echo "step,mean,std,min,max" > "$out/eval.csv"
 fi
 if [ "${FAKE_FAIL_SEED:-none}" = "$seed" ]; then

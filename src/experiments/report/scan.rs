@@ -184,6 +184,7 @@ pub fn inventory(dirs: &[PathBuf]) -> Result<Inventory, ReportError> {
         for label_dir in subdirs(dir)? {
             let label = file_name(&label_dir);
             if label == crate::experiments::sweep::LOGS
+                || label == crate::experiments::plan::CONFIGS
                 || label == crate::experiments::slurm::SLURM_DIR
             {
                 continue;

@@ -1,7 +1,7 @@
 //! The sweep's pure decisions: the manifest (`sweep.json`) every call must agree with,
 //! and per run whether to skip, start, resume or restart it, from its folder alone.
 
-use crate::experiments::plan::{resume_args, Plan, PlanError, RunSpec};
+use crate::experiments::plan::{config_path, Plan, PlanError, RunSpec};
 use crate::run_folder::{self, Condition, RunFolderError, RunIdentity};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -245,6 +245,12 @@ impl Action {
         }
     }
 
+    /// Whether the run starts from scratch, from the configuration the sweep writes
+    /// ([`write_config`]).
+    pub fn starts_fresh(&self) -> bool {
+        matches!(self, Action::Start { .. } | Action::Restart { .. })
+    }
+
     /// The `opac train` arguments to run, `None` for a skip.
     pub fn args(&self) -> Option<&[String]> {
         match self {
@@ -268,13 +274,14 @@ fn expected_identity(plan: &Plan, run: &RunSpec) -> RunIdentity {
     }
 }
 
-/// Decides what to do with `run`, whose folder is `dir`. A folder that is not a run, or
-/// one made with other settings, is an error (a description of why).
-pub fn decide(plan: &Plan, run: &RunSpec, dir: &Path) -> Result<Action, String> {
+/// Decides what to do with `run` of the sweep folder `out`. A folder that is not a run,
+/// or one made with other settings, is an error (a description of why).
+pub fn decide(plan: &Plan, run: &RunSpec, out: &Path) -> Result<Action, String> {
+    let dir = &out.join(run.rel_dir());
     let condition = run_folder::inspect(dir).map_err(|e| format!("{}: {e}", run.name()))?;
     if matches!(condition, Condition::Absent) {
         return Ok(Action::Start {
-            args: plan.fresh_args(run, dir),
+            args: plan.fresh_args(run, out),
         });
     }
     if matches!(condition, Condition::Foreign) {
@@ -299,11 +306,11 @@ pub fn decide(plan: &Plan, run: &RunSpec, dir: &Path) -> Result<Action, String> 
     Ok(match condition {
         Condition::Finished { step } => Action::Skip { step },
         Condition::Resumable { step } => Action::Resume {
-            args: resume_args(dir),
+            args: plan.resume_args(dir),
             step,
         },
         Condition::NoCheckpoint => {
-            let mut args = plan.fresh_args(run, dir);
+            let mut args = plan.fresh_args(run, out);
             args.push("--force".to_string());
             Action::Restart { args }
         }
@@ -316,7 +323,7 @@ pub fn decide_all(plan: &Plan, out: &Path) -> Result<Vec<(RunSpec, Action)>, Swe
     let mut decided = Vec::new();
     let mut unusable = Vec::new();
     for run in plan.runs() {
-        match decide(plan, &run, &out.join(run.rel_dir())) {
+        match decide(plan, &run, out) {
             Ok(action) => decided.push((run, action)),
             Err(why) => unusable.push(why),
         }
@@ -326,4 +333,19 @@ pub fn decide_all(plan: &Plan, out: &Path) -> Result<Vec<(RunSpec, Action)>, Swe
     } else {
         Err(SweepError::Unusable(unusable))
     }
+}
+
+/// Writes the configuration `run` starts with to [`config_path`], where the
+/// `opac train --config` of a start or restart reads it; a resume reads the run's own.
+pub fn write_config(plan: &Plan, run: &RunSpec, out: &Path) -> Result<(), SweepError> {
+    let path = config_path(out, run);
+    let cfg = plan
+        .config(run)
+        .expect("the sweep decides only runs of its plan");
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(io_err(parent))?;
+    }
+    let json = serde_json::to_string_pretty(cfg).expect("a RunConfig serialises");
+    run_folder::write_atomic(&path, json.as_bytes())?;
+    Ok(())
 }

@@ -4,7 +4,7 @@
 use crate::experiments::plan::{Plan, RunSpec};
 use crate::experiments::slurm::{self, SlurmError};
 use crate::experiments::sweep::decide::{
-    check_manifest, decide, decide_all, io_err, record_plan, Action, SweepError, LOGS,
+    check_manifest, decide, decide_all, io_err, record_plan, write_config, Action, SweepError, LOGS,
 };
 use crate::run_folder::{self, State, Status};
 use std::fs::OpenOptions;
@@ -200,6 +200,12 @@ pub fn run_local(
             };
             let args = action.args().expect("skips were not queued");
             let log = log_path(out, &run);
+            if action.starts_fresh() {
+                if let Err(e) = write_config(plan, &run, out) {
+                    spawn_error = Some(e);
+                    break;
+                }
+            }
             match spawn_logged(&opts.trainer, args, &log, &action.describe()) {
                 Ok(child) => {
                     let _ = writeln!(
@@ -286,7 +292,7 @@ pub fn run_array_task(
     })?;
     check_manifest(plan, out)?;
     let dir = out.join(run.rel_dir());
-    let action = decide(plan, run, &dir).map_err(|why| SweepError::Unusable(vec![why]))?;
+    let action = decide(plan, run, out).map_err(|why| SweepError::Unusable(vec![why]))?;
     let _ = writeln!(
         progress,
         "array task {index}: {}: {}",
@@ -296,6 +302,9 @@ pub fn run_array_task(
     let Some(args) = action.args() else {
         return Ok(());
     };
+    if action.starts_fresh() {
+        write_config(plan, run, out)?;
+    }
     let status = trainer
         .command(args)
         .stdin(Stdio::null())
