@@ -566,3 +566,33 @@ fn mujoco_pipeline_trains_checkpoints_resumes_and_evaluates() {
     let i = base.len() - 1;
     stop_and_resume_is_exact("mujoco", base, i, "1300");
 }
+
+/// `opac train --help` shows each setting's default as the presets define it, by
+/// algorithm where they differ, so no help text repeats a value.
+#[test]
+fn the_help_reads_each_default_from_the_presets() {
+    use opac::config::{Algo, Spec, MAX_CRITICS};
+    let o = opac(&["train", "--help"], &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let help = String::from_utf8(o.stdout).unwrap().replace('\n', " ");
+    let help = help.split_whitespace().collect::<Vec<_>>().join(" ");
+    let batch: Vec<String> = [Algo::Opac, Algo::Sac, Algo::Td3, Algo::Tadd]
+        .iter()
+        .map(|&a| format!("{a} {}", Spec::preset(a).batch_size))
+        .collect();
+    let opac_spec = Spec::preset(Algo::Opac);
+    for want in [
+        format!("Transitions per update [preset: {}]", batch.join(", ")),
+        format!(
+            "Polyak rate of the target networks [default: {}]",
+            opac_spec.tau
+        ),
+        format!("Number of critics M (Sec. 8.2), 1 to {MAX_CRITICS} [preset: "),
+        format!(
+            "Episodes per evaluation [default: {}]",
+            opac::config::RunConfig::new("", opac_spec.clone(), 0, 1).eval_episodes
+        ),
+    ] {
+        assert!(help.contains(&want), "help lacks {want:?}: {help}");
+    }
+}

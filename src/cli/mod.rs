@@ -1,7 +1,7 @@
 //! The `opac` command line: one subcommand a module, each parsing its own flags and
 //! returning a typed error that `main` prints before exiting non-zero.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 pub mod bench;
 pub mod envs;
@@ -57,7 +57,8 @@ pub enum Command {
 
 /// Parses the arguments, runs the subcommand and returns the process exit code.
 pub fn main() -> i32 {
-    let cli = Cli::parse();
+    let command = Cli::command().mut_subcommand("train", train::document_defaults);
+    let cli = Cli::from_arg_matches(&command.get_matches()).unwrap_or_else(|e| e.exit());
     let result = match cli.command {
         Command::Theory(args) => theory::run(args),
         Command::Sweep(args) => sweep::run(*args),

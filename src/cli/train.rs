@@ -5,7 +5,7 @@ use crate::agents::run::trainer::{
     check_config, evaluate_run, CheckedRunConfig, RunOptions, TrainError, Trainer,
 };
 use crate::cli::flags::with_flag;
-use crate::config::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec};
+use crate::config::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec, MAX_CRITICS};
 use crate::config::{BiasConfig, RunConfig};
 use crate::targets::RuleKind;
 use anyhow::{bail, Context};
@@ -26,7 +26,7 @@ pub struct TrainArgs {
     /// The algorithm, whose preset (Table 4) the other flags change [default: opac].
     #[arg(long, value_enum)]
     pub algo: Option<Algo>,
-    /// Number of critics M, 1 to 10 (`config::MAX_CRITICS`; Sec. 8.2).
+    /// Number of critics M (Sec. 8.2).
     #[arg(long)]
     pub critics: Option<usize>,
     /// The rule that turns the target critics' values into the target.
@@ -90,48 +90,48 @@ impl ReportFlags {
 /// each a field of [`RunConfig`] or its [`Spec`], which hold the defaults.
 #[derive(Debug, Args, Default, Clone)]
 pub struct RunOverrides {
-    /// Evaluate every this many steps (and at the end) [default: 5000].
+    /// Evaluate every this many steps (and at the end).
     #[arg(long)]
     pub eval_every: Option<usize>,
-    /// Episodes per evaluation [default: 50].
+    /// Episodes per evaluation.
     #[arg(long)]
     pub eval_episodes: Option<usize>,
-    /// Checkpoint every this many steps (and at the end) [default: 10000].
+    /// Checkpoint every this many steps (and at the end).
     #[arg(long)]
     pub checkpoint_every: Option<usize>,
-    /// Write a train.csv row every this many steps [default: 1000].
+    /// Write a train.csv row every this many steps.
     #[arg(long)]
     pub log_every: Option<usize>,
-    /// Threads for the matrix products [default: 1]. Results are reproducible for a
-    /// fixed thread count.
+    /// Threads for the matrix products. Results are reproducible for a fixed thread
+    /// count.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Uniformly random actions for the first N steps [preset: 10000].
+    /// Uniformly random actions for the first N steps.
     #[arg(long, value_name = "N")]
     pub random_steps: Option<usize>,
-    /// No update before step N; updates also wait for one full batch [preset: 0, as in
-    /// Algorithm 1; TD3's code uses the random phase's length].
+    /// No update before step N; updates also wait for one full batch (Algorithm 1 waits
+    /// for none; TD3's code waits for the random phase).
     #[arg(long, value_name = "N")]
     pub learning_starts: Option<usize>,
-    /// Transitions per update [preset: 256, TD3/TADD 100].
+    /// Transitions per update.
     #[arg(long)]
     pub batch_size: Option<usize>,
     /// Hidden units per layer, comma-separated, e.g. 512,512.
     #[arg(long, value_delimiter = ',')]
     pub hidden: Option<Vec<usize>>,
-    /// Adam's learning rate for every network and for log alpha [preset: 3e-4].
+    /// Adam's learning rate for every network and for log alpha.
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Polyak rate of the target networks [preset: 0.005].
+    /// Polyak rate of the target networks.
     #[arg(long)]
     pub tau: Option<f64>,
-    /// Discount factor [preset: 0.99].
+    /// Discount factor.
     #[arg(long)]
     pub gamma: Option<f64>,
     /// D: actor, alpha and target updates every D critic updates.
     #[arg(long)]
     pub policy_delay: Option<usize>,
-    /// Replay capacity in transitions [preset: 1000000].
+    /// Replay capacity in transitions.
     #[arg(long)]
     pub buffer_size: Option<usize>,
     /// Std of the target smoothing noise, in action half-ranges (0 = none).
@@ -161,10 +161,10 @@ pub struct RunOverrides {
     /// Which critic the actor ascends.
     #[arg(long, value_enum)]
     pub actor_q: Option<ActorQ>,
-    /// Lower bound of the Gaussian actor's log-std [preset: -5].
+    /// Lower bound of the Gaussian actor's log-std.
     #[arg(long, allow_hyphen_values = true)]
     pub log_std_min: Option<f64>,
-    /// Upper bound of the Gaussian actor's log-std [preset: 2].
+    /// Upper bound of the Gaussian actor's log-std.
     #[arg(long, allow_hyphen_values = true)]
     pub log_std_max: Option<f64>,
     /// How the log-std is kept within its bounds.
@@ -173,7 +173,7 @@ pub struct RunOverrides {
     /// The variable J(alpha) is differentiated in.
     #[arg(long, value_enum)]
     pub alpha_loss: Option<AlphaLoss>,
-    /// Factor on the rewards before they enter the targets [preset: 1].
+    /// Factor on the rewards before they enter the targets.
     #[arg(long)]
     pub reward_scale: Option<f64>,
     /// Store each transition's physics state (qpos, qvel) in the replay buffer.
@@ -182,13 +182,13 @@ pub struct RunOverrides {
     /// Figure 2's Q-bias measurement every N steps into bias.csv (implies --store-states).
     #[arg(long, value_name = "N")]
     pub bias_every: Option<usize>,
-    /// States drawn from the replay buffer per bias measurement [default: 100].
+    /// States drawn from the replay buffer per bias measurement.
     #[arg(long, value_name = "K")]
     pub bias_states: Option<usize>,
-    /// Rollouts of the current policy per measured state [default: 50].
+    /// Rollouts of the current policy per measured state.
     #[arg(long, value_name = "E")]
     pub bias_episodes: Option<usize>,
-    /// Most steps per bias rollout; the task's time limit is ignored [default: 1000].
+    /// Most steps per bias rollout; the task's time limit is ignored.
     #[arg(long, value_name = "H")]
     pub bias_horizon: Option<usize>,
 }
@@ -361,6 +361,72 @@ impl TrainArgs {
         self.settings.apply(&mut cfg)?;
         check_config(cfg).map_err(flagged)
     }
+}
+
+/// `opac train`'s flags with each setting's default in its help, read from where the
+/// default is defined: [`Spec::preset`] of each algorithm, [`RunConfig::new`] and
+/// [`BiasConfig::new`]. A setting whose presets differ lists them by algorithm.
+pub fn document_defaults(train: clap::Command) -> clap::Command {
+    use clap::{Args, ValueEnum};
+    let algos = Algo::value_variants();
+    let runs: Vec<serde_json::Value> = algos
+        .iter()
+        .map(|&a| serde_json::to_value(RunConfig::new("", Spec::preset(a), 0, 1)))
+        .collect::<Result<_, _>>()
+        .expect("the defaults serialise");
+    let bias = serde_json::to_value(BiasConfig::new(1)).expect("the defaults serialise");
+    let show = |v: &serde_json::Value| match v {
+        serde_json::Value::String(s) => Some(s.clone()),
+        serde_json::Value::Number(n) => Some(n.to_string()),
+        serde_json::Value::Array(items) => Some(
+            items
+                .iter()
+                .map(|x| x.to_string())
+                .collect::<Vec<_>>()
+                .join(","),
+        ),
+        // Flags, and settings whose default depends on the task (the target entropy).
+        _ => None,
+    };
+    let settings = RunOverrides::augment_args(clap::Command::new("settings"));
+    let ids = settings
+        .get_arguments()
+        .map(|a| a.get_id().to_string())
+        .chain(["critics".to_string(), "target_rule".to_string()]);
+    let mut train = train.mut_arg("critics", |a| {
+        let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+        a.help(format!("{help}, 1 to {MAX_CRITICS}"))
+    });
+    for id in ids {
+        let values: Option<Vec<String>> = match id.strip_prefix("bias_") {
+            Some("every") => None,
+            Some(field) => bias.get(field).and_then(show).map(|v| vec![v]),
+            None => {
+                let key = if id == "alpha" {
+                    "init_alpha"
+                } else {
+                    id.as_str()
+                };
+                runs.iter().map(|r| r.get(key).and_then(show)).collect()
+            }
+        };
+        let Some(values) = values else { continue };
+        let text = if values.iter().all(|v| *v == values[0]) {
+            format!("[default: {}]", values[0])
+        } else {
+            let each: Vec<String> = algos
+                .iter()
+                .zip(&values)
+                .map(|(a, v)| format!("{a} {v}"))
+                .collect();
+            format!("[preset: {}]", each.join(", "))
+        };
+        train = train.mut_arg(id, |a| {
+            let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+            a.help(format!("{help} {text}"))
+        });
+    }
+    train
 }
 
 /// A training error with the setting it names shown as its flag.
