@@ -36,7 +36,8 @@ fn params() -> LearnerParams {
 }
 
 fn tables(mdp: &FiniteMdp, m: usize, rng: &mut ChaCha8Rng) -> Tables {
-    Tables::new(mdp, m, &params(), rng).expect("valid parameters")
+    let params = params().check().expect("valid parameters");
+    Tables::new(mdp, m, &params, rng).expect("valid parameters")
 }
 
 /// `STEPS` environment steps with `learner`, returning the last state (so nothing is

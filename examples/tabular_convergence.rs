@@ -43,7 +43,8 @@ fn run(schedule: Schedule) -> Result<(), Box<dyn std::error::Error>> {
         tadd_beta: 0.95,
     };
     let mut rng = rng_for(SEED, 1);
-    let mut ctq = RuleAtGreedy::clipped_triple_q(Tables::new(&mdp, 3, &params, &mut rng)?)?;
+    let mut ctq =
+        RuleAtGreedy::clipped_triple_q(Tables::new(&mdp, 3, &params.check()?, &mut rng)?)?;
 
     println!(
         "{:>9} {:>16} {:>14} {:>14}",

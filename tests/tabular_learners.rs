@@ -38,7 +38,13 @@ fn params() -> LearnerParams {
 
 /// Tables with `Q^i(1, a) = next[i][a]` and `Q^i(0, 0) = here[i]`.
 fn tables(next: &[[f64; 3]], here: &[f64]) -> Tables {
-    let mut t = Tables::new(&mdp(), next.len(), &params(), &mut rng_for(0, 0)).unwrap();
+    let mut t = Tables::new(
+        &mdp(),
+        next.len(),
+        &params().check().unwrap(),
+        &mut rng_for(0, 0),
+    )
+    .unwrap();
     for (i, row) in next.iter().enumerate() {
         for (a, &v) in row.iter().enumerate() {
             t.q_mut()[[1, a, i]] = v;
@@ -327,12 +333,12 @@ fn unknown_learner_names_are_refused() {
 fn initial_values_are_checked_at_their_bounds() {
     use opac::tabular::learner::MAX_INIT;
     for ok in [0.0, -3.5, MAX_INIT, -MAX_INIT] {
-        assert!(TableInit::Constant(ok).validate().is_ok(), "{ok}");
+        assert!(TableInit::Constant(ok).check().is_ok(), "{ok}");
         assert!(
             TableInit::Uniform {
                 half_width: ok.abs()
             }
-            .validate()
+            .check()
             .is_ok(),
             "{ok}"
         );
@@ -346,13 +352,13 @@ fn initial_values_are_checked_at_their_bounds() {
     ] {
         assert!(
             matches!(
-                TableInit::Constant(bad).validate(),
+                TableInit::Constant(bad).check(),
                 Err(TabularError::BadInit(_))
             ),
             "{bad}"
         );
     }
-    assert!(TableInit::Zeros.validate().is_ok());
+    assert!(TableInit::Zeros.check().is_ok());
 }
 
 // The schedules' descriptions, as the tabular report prints them.
@@ -372,7 +378,7 @@ fn bad_learner_parameters_are_refused() {
     let with = |f: &dyn Fn(&mut LearnerParams)| {
         let mut p = params();
         f(&mut p);
-        make_learner(LearnerKind::ClippedTripleQ, &mdp, &p, &mut rng_for(0, 1)).err()
+        p.check().err()
     };
     assert!(matches!(
         with(&|p| p.epsilon = 1.5),
@@ -390,7 +396,13 @@ fn bad_learner_parameters_are_refused() {
         with(&|p| p.tadd_beta = 2.0),
         Some(TabularError::Target(_))
     ));
-    assert!(make_learner(LearnerKind::MaxminQ, &mdp, &params(), &mut rng).is_ok());
+    assert!(make_learner(
+        LearnerKind::MaxminQ,
+        &mdp,
+        &params().check().unwrap(),
+        &mut rng
+    )
+    .is_ok());
 }
 
 /// The proof's key step (A.1): all three tables move toward the same `y` with the same
@@ -411,8 +423,10 @@ fn gaps_of_clipped_triple_q_contract_by_one_minus_alpha_per_visit() {
             ..params()
         };
         let mut rng = rng_for(8, 1);
-        let mut l =
-            RuleAtGreedy::clipped_triple_q(Tables::new(&mdp, 3, &p, &mut rng).unwrap()).unwrap();
+        let mut l = RuleAtGreedy::clipped_triple_q(
+            Tables::new(&mdp, 3, &p.check().unwrap(), &mut rng).unwrap(),
+        )
+        .unwrap();
         let q0 = l.tables.q().clone();
         let mut s = mdp.sample_start(&mut rng);
         for _ in 0..5_000 {
@@ -458,7 +472,7 @@ fn behaviour_policy_is_greedy_on_the_mean_of_the_tables() {
     );
     let mut p = params();
     p.epsilon = 0.0;
-    let mut t0 = Tables::new(&mdp(), 3, &p, &mut rng_for(0, 0)).unwrap();
+    let mut t0 = Tables::new(&mdp(), 3, &p.check().unwrap(), &mut rng_for(0, 0)).unwrap();
     t0.q_mut().assign(t.q());
     let mut rng = rng_for(2, 1);
     for _ in 0..100 {
@@ -467,7 +481,7 @@ fn behaviour_policy_is_greedy_on_the_mean_of_the_tables() {
     // With epsilon = 1 every action shows up.
     let mut p = params();
     p.epsilon = 1.0;
-    let mut t1 = Tables::new(&mdp(), 3, &p, &mut rng_for(0, 0)).unwrap();
+    let mut t1 = Tables::new(&mdp(), 3, &p.check().unwrap(), &mut rng_for(0, 0)).unwrap();
     t1.q_mut().assign(t.q_mut());
     let mut seen = [0usize; 3];
     for _ in 0..300 {
@@ -480,7 +494,7 @@ fn behaviour_policy_is_greedy_on_the_mean_of_the_tables() {
     const DRAWS: usize = 20_000;
     let mut p = params();
     p.epsilon = 0.3;
-    let mut t3 = Tables::new(&mdp(), 3, &p, &mut rng_for(0, 0)).unwrap();
+    let mut t3 = Tables::new(&mdp(), 3, &p.check().unwrap(), &mut rng_for(0, 0)).unwrap();
     t3.q_mut().assign(t.q());
     let greedy = (0..DRAWS).filter(|_| t3.act(1, &mut rng) == 1).count() as f64 / DRAWS as f64;
     let se = (0.8f64 * 0.2 / DRAWS as f64).sqrt();

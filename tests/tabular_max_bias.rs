@@ -113,7 +113,7 @@ fn bias_ordering_on_the_maximization_bias_mdp() {
             tadd_beta: 0.95,
         },
     };
-    let (_, traces) = run_experiment(&mdp, &q_star, &cfg, &Silent).unwrap();
+    let (_, traces) = run_experiment(&mdp, &q_star, &cfg.check().unwrap(), &Silent).unwrap();
     let s: Vec<Summary> = traces
         .iter()
         .map(|t| summarize(t, q_star[[MAX_BIAS_A, MAX_BIAS_LEFT]]))

@@ -52,7 +52,9 @@ fn clipped_triple_q_converges_to_q_star_and_its_tables_merge() {
     for seed in MDP_SEEDS {
         let mdp = mdp(seed);
         let q_star = mdp.value_iteration(1e-10, &Silent).unwrap().q;
-        let cfg = config(LearnerKind::ClippedTripleQ, rm.clone(), seed);
+        let cfg = config(LearnerKind::ClippedTripleQ, rm.clone(), seed)
+            .check()
+            .unwrap();
         for k in 0..RUNS_PER_MDP {
             let trace =
                 run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQ, &cfg, k, &Silent).unwrap();
@@ -88,7 +90,9 @@ fn clipped_triple_q_one_table_converges_more_slowly() {
     let seed = MDP_SEEDS[0];
     let mdp = mdp(seed);
     let q_star = mdp.value_iteration(1e-10, &Silent).unwrap().q;
-    let cfg = config(LearnerKind::ClippedTripleQOneTable, rm, seed);
+    let cfg = config(LearnerKind::ClippedTripleQOneTable, rm, seed)
+        .check()
+        .unwrap();
     for k in 0..RUNS_PER_MDP {
         let trace = run_learner(
             &mdp,
@@ -127,7 +131,9 @@ fn constant_step_size_does_not_converge() {
         let cfg = ExperimentConfig {
             steps: STEPS / 4,
             ..config(LearnerKind::ClippedTripleQ, constant.clone(), seed)
-        };
+        }
+        .check()
+        .unwrap();
         for k in 0..RUNS_PER_MDP {
             let trace =
                 run_learner(&mdp, &q_star, LearnerKind::ClippedTripleQ, &cfg, k, &Silent).unwrap();

@@ -16,7 +16,8 @@ use crate::tabular::experiment::run_experiment;
 use crate::tabular::experiment::{describe_mdp, write_figures};
 use crate::tabular::mdp::SOLVER_TOLERANCE;
 use crate::tabular::{
-    ExperimentConfig, FiniteMdp, LearnerKind, LearnerParams, Schedule, TableInit, TabularError,
+    CheckedExperimentConfig, ExperimentConfig, FiniteMdp, LearnerKind, LearnerParams, Schedule,
+    TableInit, TabularError,
 };
 use clap::{Args, ValueEnum};
 use std::path::PathBuf;
@@ -119,13 +120,13 @@ pub struct TabularArgs {
 }
 
 /// Builds the MDP and the experiment from the flags, validating everything.
-pub fn build(args: &TabularArgs) -> Result<(FiniteMdp, ExperimentConfig), TabularError> {
+pub fn build(args: &TabularArgs) -> Result<(FiniteMdp, CheckedExperimentConfig), TabularError> {
     let config = experiment(args)?;
     Ok((mdp(args)?, config))
 }
 
 /// The experiment of the flags, validated; allocates nothing that grows with them.
-fn experiment(args: &TabularArgs) -> Result<ExperimentConfig, TabularError> {
+fn experiment(args: &TabularArgs) -> Result<CheckedExperimentConfig, TabularError> {
     let random = args.mdp == MdpChoice::Random;
     // Validate both step-size flags, whichever schedule is used, so a bad value is never
     // silently ignored.
@@ -163,8 +164,7 @@ fn experiment(args: &TabularArgs) -> Result<ExperimentConfig, TabularError> {
             tadd_beta: args.tadd_beta,
         },
     };
-    config.validate()?;
-    Ok(config)
+    config.check()
 }
 
 /// The MDP's states and actions, and whether it has terminal states, from the flags.

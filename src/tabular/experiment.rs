@@ -8,7 +8,9 @@
 //! - on the maximization-bias MDP, whether each episode's first action (in `A`) was left.
 
 use super::common::{rng_for, TabularError};
-use super::learner::{make_learner, LearnerKind, LearnerParams, Schedule, Tables, Transition};
+use super::learner::{
+    make_learner, CheckedLearnerParams, LearnerKind, LearnerParams, Schedule, Tables, Transition,
+};
 use super::mdp::{FiniteMdp, MdpKind, MAX_BIAS_A, MAX_BIAS_LEFT};
 use crate::plot::{line_chart, Chart, PlotError, Series};
 use crate::progress::Progress;
@@ -34,10 +36,32 @@ pub struct ExperimentConfig {
     pub params: LearnerParams,
 }
 
+/// An [`ExperimentConfig`] that [`ExperimentConfig::check`] accepted: what runs are
+/// made from.
+#[derive(Debug, Clone)]
+pub struct CheckedExperimentConfig {
+    config: ExperimentConfig,
+    params: CheckedLearnerParams,
+}
+
+impl CheckedExperimentConfig {
+    /// The learners' parameters, checked.
+    pub fn params(&self) -> &CheckedLearnerParams {
+        &self.params
+    }
+}
+
+impl std::ops::Deref for CheckedExperimentConfig {
+    type Target = ExperimentConfig;
+    fn deref(&self) -> &ExperimentConfig {
+        &self.config
+    }
+}
+
 impl ExperimentConfig {
     /// Refuses zero steps, seeds or checkpoints, an empty learner list and invalid
     /// [`LearnerParams`].
-    pub fn validate(&self) -> Result<(), TabularError> {
+    pub fn check(&self) -> Result<CheckedExperimentConfig, TabularError> {
         if self.steps == 0 {
             return Err(TabularError::ZeroSteps);
         }
@@ -50,7 +74,10 @@ impl ExperimentConfig {
         if self.learners.is_empty() {
             return Err(TabularError::NoLearners);
         }
-        self.params.validate()
+        Ok(CheckedExperimentConfig {
+            params: self.params.check()?,
+            config: self.clone(),
+        })
     }
 
     /// The steps at which runs are measured (strictly increasing, from 0 to `steps`).
@@ -217,17 +244,14 @@ pub fn run_learner(
     mdp: &FiniteMdp,
     q_star: &Array2<f64>,
     kind: LearnerKind,
-    config: &ExperimentConfig,
+    config: &CheckedExperimentConfig,
     k: usize,
     progress: &dyn Progress,
 ) -> Result<RunTrace, TabularError> {
-    if config.steps == 0 {
-        return Err(TabularError::ZeroSteps);
-    }
     let steps = config.steps;
     let checkpoint_steps = config.checkpoint_steps();
     let mut rng = rng_for(config.base_seed, 1 + k as u64);
-    let mut learner = make_learner(kind, mdp, &config.params, &mut rng)?;
+    let mut learner = make_learner(kind, mdp, config.params(), &mut rng)?;
     let valid = mdp.valid_actions();
     let mut points = Vec::with_capacity(checkpoint_steps.len());
     let mut next_checkpoint = checkpoint_steps.iter().copied().peekable();
@@ -445,10 +469,9 @@ pub fn describe_mdp(mdp: &FiniteMdp) -> serde_json::Value {
 pub fn run_experiment(
     mdp: &FiniteMdp,
     q_star: &Array2<f64>,
-    config: &ExperimentConfig,
+    config: &CheckedExperimentConfig,
     progress: &dyn Progress,
 ) -> Result<(ExperimentReport, Vec<Vec<RunTrace>>), TabularError> {
-    config.validate()?;
     let runs = mul(config.learners.len() as u64, config.seeds as u64);
     progress.set_total(mul(runs, config.steps as u64));
     let mut all = Vec::with_capacity(config.learners.len());
@@ -695,7 +718,7 @@ mod tests {
         let mdp = FiniteMdp::random(4, 2, 0.9, 1.0, 1.0, 1).unwrap();
         let q = mdp.value_iteration(SOLVER_TOLERANCE, &Silent).unwrap().q;
         for steps in [2 * PROGRESS_EVERY, 2 * PROGRESS_EVERY + 3, 5] {
-            let cfg = config(steps, 2, 4);
+            let cfg = config(steps, 2, 4).check().unwrap();
             let rec = Recorder::default();
             let (hooked, _) = run_experiment(&mdp, &q, &cfg, &rec).unwrap();
             let total = (2 * 2 * steps) as u64;

@@ -173,12 +173,13 @@ pub enum TableInit {
 
 impl TableInit {
     /// Refuses a non-finite value, one above [`MAX_INIT`] in magnitude, or a negative
-    /// half-width.
-    pub fn validate(&self) -> Result<(), TabularError> {
-        match *self {
-            TableInit::Zeros => Ok(()),
-            TableInit::Constant(c) if c.is_finite() && c.abs() <= MAX_INIT => Ok(()),
-            TableInit::Uniform { half_width } if (0.0..=MAX_INIT).contains(&half_width) => Ok(()),
+    /// half-width; returns the initialisation it accepted (a part of
+    /// [`CheckedLearnerParams`], which is what tables are built from).
+    pub fn check(self) -> Result<TableInit, TabularError> {
+        match self {
+            TableInit::Zeros => Ok(self),
+            TableInit::Constant(c) if c.is_finite() && c.abs() <= MAX_INIT => Ok(self),
+            TableInit::Uniform { half_width } if (0.0..=MAX_INIT).contains(&half_width) => Ok(self),
             TableInit::Constant(v) | TableInit::Uniform { half_width: v } => {
                 Err(TabularError::BadInit(v))
             }
@@ -204,16 +205,28 @@ pub struct LearnerParams {
 impl LearnerParams {
     /// Refuses `epsilon` outside `[0, 1]`, a bad [`TableInit`], zero Maxmin tables and a
     /// TADD `beta` outside `[0, 1]`.
-    pub fn validate(&self) -> Result<(), TabularError> {
+    pub fn check(&self) -> Result<CheckedLearnerParams, TabularError> {
         if !(0.0..=1.0).contains(&self.epsilon) {
             return Err(TabularError::EpsilonOutOfRange(self.epsilon));
         }
-        self.init.validate()?;
+        self.init.check()?;
         if self.maxmin_tables == 0 {
             return Err(TabularError::MaxminTables(0));
         }
         TargetRule::new(RuleKind::Tadd, 3, self.tadd_beta)?;
-        Ok(())
+        Ok(CheckedLearnerParams(self.clone()))
+    }
+}
+
+/// [`LearnerParams`] that [`LearnerParams::check`] accepted: what tables and learners
+/// are built from.
+#[derive(Debug, Clone)]
+pub struct CheckedLearnerParams(LearnerParams);
+
+impl std::ops::Deref for CheckedLearnerParams {
+    type Target = LearnerParams;
+    fn deref(&self) -> &LearnerParams {
+        &self.0
     }
 }
 
@@ -322,10 +335,9 @@ impl Tables {
     pub fn new(
         mdp: &FiniteMdp,
         m: usize,
-        params: &LearnerParams,
+        params: &CheckedLearnerParams,
         rng: &mut ChaCha8Rng,
     ) -> Result<Self, TabularError> {
-        params.validate()?;
         let (n_s, n_a) = (mdp.n_states(), mdp.n_actions());
         let valid = mdp.valid_actions();
         let mut q = Array3::zeros((n_s, n_a, m));
@@ -754,10 +766,9 @@ impl Learner for MaxminQ {
 pub fn make_learner(
     kind: LearnerKind,
     mdp: &FiniteMdp,
-    params: &LearnerParams,
+    params: &CheckedLearnerParams,
     rng: &mut ChaCha8Rng,
 ) -> Result<Box<dyn Learner>, TabularError> {
-    params.validate()?;
     // One count of tables, shared with the memory estimate.
     let tables = Tables::new(mdp, kind.n_tables(params), params, rng)?;
     Ok(match kind {

@@ -21,10 +21,11 @@ pub mod mdp;
 pub use common::{rng_for, TabularError};
 
 pub use experiment::{
-    run_experiment, run_learner, Checkpoint, ExperimentConfig, ExperimentReport, LearnerReport,
-    RunTrace,
+    run_experiment, run_learner, CheckedExperimentConfig, Checkpoint, ExperimentConfig,
+    ExperimentReport, LearnerReport, RunTrace,
 };
 pub use learner::{
-    make_learner, Learner, LearnerKind, LearnerParams, Schedule, TableInit, Tables, Transition,
+    make_learner, CheckedLearnerParams, Learner, LearnerKind, LearnerParams, Schedule, TableInit,
+    Tables, Transition,
 };
 pub use mdp::{FiniteMdp, MdpKind, RewardNoise, Solution, StartState};
