@@ -16,9 +16,10 @@ use std::time::Duration;
 Flags after `--` are settings of `opac train` that every run shares, e.g.
   opac sweep --algos opac,sac,td3,tadd --envs Hopper-v5 --seeds 0..5 --steps 1000000 \\
       --out runs/fig3 --jobs 4 -- --eval-every 5000 --eval-episodes 50
-Run folders: OUT/<label>/<task>/seed-<s>; each starts from OUT/configs/<label>/<task>/
-seed-<s>.json (opac train --config), which the sweep resolves once. Re-running the same command skips finished runs
-and resumes interrupted ones from their last checkpoint.")]
+Run folders: OUT/<label>/<task>/seed-<s>; each starts from the configuration the sweep
+resolves once, OUT/configs/<label>/<task>/seed-<s>.json (opac train --config). Re-running
+the same command skips finished runs and resumes interrupted ones from their last
+checkpoint.")]
 pub struct SweepArgs {
     /// Algorithm labels, comma-separated: opac, sac, td3, tadd, with an optional critic
     /// count and target rule for ablations (sac-3, opac-5, td3-3-mst).
@@ -90,9 +91,8 @@ pub struct SweepArgs {
 }
 
 /// Reads the pass-through flags as the settings and report flags of `opac train` they
-/// are, so that a
-/// misspelt flag, or one the sweep sets per run, stops the sweep here instead of
-/// failing every run.
+/// are, so that a misspelt flag, or one the sweep sets per run, stops the sweep here
+/// instead of failing every run.
 fn parse_settings(flags: &[String]) -> anyhow::Result<(RunOverrides, ReportFlags)> {
     use clap::{Args, Command, FromArgMatches};
     let cmd = Command::new("opac train").no_binary_name(true);

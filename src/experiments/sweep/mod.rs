@@ -4,9 +4,10 @@
 //! The sweep folder holds `sweep.json` (the manifest: steps, the flags passed through to
 //! `opac train`, and every run any call has planned), one run folder per run, and
 //! `logs/` with each run's output, and `configs/` with the configuration each run was
-//! started with (`opac train --config`), resolved once here from the pass-through flags. A sweep never overwrites a run: a finished run is
-//! skipped, an interrupted one resumed from its last checkpoint, and a folder that is not
-//! a run of this sweep's settings stops the sweep before anything starts.
+//! started with (`opac train --config`), resolved once from the pass-through flags. A
+//! sweep never overwrites a run: a finished run is skipped, an interrupted one resumed
+//! from its last checkpoint, and a folder that is not a run of this sweep's settings
+//! stops the sweep before anything starts.
 
 pub mod decide;
 pub mod pool;
