@@ -4,7 +4,7 @@ use crate::agents::run::observe::TensorBoard;
 use crate::agents::run::trainer::{
     check_config, evaluate_run, CheckedRunConfig, RunOptions, TrainError, Trainer,
 };
-use crate::cli::flags::with_flag;
+use crate::cli::flags::{flag, with_flag};
 use crate::config::spec::{ActorQ, Algo, AlphaLoss, LogStdBound, Spec, MAX_CRITICS};
 use crate::config::{BiasConfig, RunConfig};
 use crate::targets::RuleKind;
@@ -56,6 +56,17 @@ pub struct TrainArgs {
     /// Stop after this step without a final checkpoint, as if killed (testing aid).
     #[arg(long, hide = true)]
     pub stop_after: Option<usize>,
+}
+
+/// The flags, spelt from their field names ([`flag`]), of the `Option` fields of `$args`
+/// among `$field`s that are set.
+macro_rules! flags_set {
+    ($args:expr, $($field:ident),* $(,)?) => {
+        [$(($args.$field.is_some(), stringify!($field))),*]
+            .into_iter()
+            .filter(|(set, _)| *set)
+            .map(|(_, field)| flag(field))
+    };
 }
 
 /// How a run reports, which changes nothing it computes: flags of `opac train` that a
@@ -195,32 +206,46 @@ pub struct RunOverrides {
 
 impl RunOverrides {
     /// The flags given that shape a run, by name (`--threads` only sizes the pool).
-    fn given(&self) -> Vec<&'static str> {
-        let mut set = Vec::new();
-        macro_rules! check {
-            ($($field:ident => $flag:literal),* $(,)?) => {
-                $(if self.$field.is_some() { set.push($flag); })*
-            };
-        }
-        check!(eval_every => "--eval-every", eval_episodes => "--eval-episodes",
-            checkpoint_every => "--checkpoint-every", log_every => "--log-every",
-            random_steps => "--random-steps", learning_starts => "--learning-starts",
-            batch_size => "--batch-size", hidden => "--hidden",
-            lr => "--lr", tau => "--tau", gamma => "--gamma", policy_delay => "--policy-delay",
-            buffer_size => "--buffer-size", policy_noise => "--policy-noise",
-            noise_clip => "--noise-clip", exploration_noise => "--exploration-noise",
-            tadd_beta => "--tadd-beta", tadd_k => "--tadd-k", alpha => "--alpha",
-            target_entropy => "--target-entropy", actor_q => "--actor-q",
-            log_std_min => "--log-std-min", log_std_max => "--log-std-max",
-            log_std_bound => "--log-std-bound", alpha_loss => "--alpha-loss",
-            reward_scale => "--reward-scale", bias_every => "--bias-every",
-            bias_states => "--bias-states", bias_episodes => "--bias-episodes",
-            bias_horizon => "--bias-horizon");
+    fn given(&self) -> Vec<String> {
+        let mut set: Vec<String> = flags_set!(
+            self,
+            eval_every,
+            eval_episodes,
+            checkpoint_every,
+            log_every,
+            random_steps,
+            learning_starts,
+            batch_size,
+            hidden,
+            lr,
+            tau,
+            gamma,
+            policy_delay,
+            buffer_size,
+            policy_noise,
+            noise_clip,
+            exploration_noise,
+            tadd_beta,
+            tadd_k,
+            alpha,
+            target_entropy,
+            actor_q,
+            log_std_min,
+            log_std_max,
+            log_std_bound,
+            alpha_loss,
+            reward_scale,
+            bias_every,
+            bias_states,
+            bias_episodes,
+            bias_horizon
+        )
+        .collect();
         if self.fixed_alpha {
-            set.push("--fixed-alpha");
+            set.push(flag("fixed_alpha"));
         }
         if self.store_states {
-            set.push("--store-states");
+            set.push(flag("store_states"));
         }
         set
     }
@@ -305,18 +330,21 @@ impl RunOverrides {
 
 impl TrainArgs {
     /// The flags that shape a run, by name, when set (refused with --resume).
-    fn run_flags(&self) -> Vec<&'static str> {
-        let mut set = Vec::new();
-        macro_rules! check {
-            ($($field:ident => $flag:literal),* $(,)?) => {
-                $(if self.$field.is_some() { set.push($flag); })*
-            };
-        }
-        check!(config => "--config", env => "--env", algo => "--algo",
-            critics => "--critics", target_rule => "--target-rule", steps => "--steps",
-            seed => "--seed", out => "--out");
+    fn run_flags(&self) -> Vec<String> {
+        let mut set: Vec<String> = flags_set!(
+            self,
+            config,
+            env,
+            algo,
+            critics,
+            target_rule,
+            steps,
+            seed,
+            out
+        )
+        .collect();
         if self.force {
-            set.push("--force");
+            set.push(flag("force"));
         }
         set.extend(self.settings.given());
         set
