@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
 """Summarises scripts/bench-pairs.sh's CSV: per task, preset and build the median env
 steps/s with its range, the median ratio to the matmul ceiling, the median ceiling and the
-allocations per step; and per later build the ratio to the first build within each round
-(median and range), as a Markdown table.
+allocations per step; per later build the ratio to the first build within each round
+(median and range); and, for builds run on more than one thread, the median speed-up over
+one thread timed in the same process (range), as a Markdown table. A build run at several
+thread counts is one build per count (`NAME@THREADS`).
 
     scripts/bench-pairs-summary.py runs.csv > summary.md
 """
@@ -14,6 +16,9 @@ from collections import defaultdict
 
 def main(path):
     rows = list(csv.DictReader(open(path)))
+    if len({r.get("threads", "1") for r in rows}) > 1:
+        for r in rows:
+            r["build"] = f'{r["build"]}@{r["threads"]}'
     builds = list(dict.fromkeys(r["build"] for r in rows))
     configs = list(dict.fromkeys((r["env"], r["algo"]) for r in rows))
     by = defaultdict(list)
@@ -28,6 +33,9 @@ def main(path):
         head += [f"{b}: steps/s (range)", f"{b}: ratio", f"{b}: allocs"]
     for b in builds[1:]:
         head += [f"{b} / {base} (range)"]
+    multi = [b for b in builds if any(r["build"] == b and r.get("speedup") for r in rows)]
+    for b in multi:
+        head += [f"{b}: speed-up over 1 thread (range)"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for env, algo in configs:
@@ -45,6 +53,9 @@ def main(path):
         rounds = sorted({k[2] for k in per_round if k[:2] == (env, algo)}, key=int)
         for b in builds[1:]:
             q = [per_round[(env, algo, r)][b] / per_round[(env, algo, r)][base] for r in rounds]
+            cells += [f"{statistics.median(q):.2f} ({min(q):.2f}-{max(q):.2f})"]
+        for b in multi:
+            q = [float(r["speedup"]) for r in by[(env, algo, b)]]
             cells += [f"{statistics.median(q):.2f} ({min(q):.2f}-{max(q):.2f})"]
         print("| " + " | ".join(cells) + " |")
     ceil = [float(r["ceiling_gflops"]) for r in rows]

@@ -30,14 +30,20 @@ fn live_heap_does_not_grow_over_training_steps() {
     let (low, high) = ([-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]);
     let mut rng = ChaCha8Rng::seed_from_u64(SEED);
     let replay = random_replay(2_000, 11, &low, &high, &mut rng);
-    for algo in Algo::ALL {
+    // Every preset at small sizes, and OPAC at sizes whose passes split into row blocks
+    // on the pool's threads (when the machine has more than one core).
+    let cases = Algo::ALL
+        .iter()
+        .map(|&algo| (algo, 64))
+        .chain([(Algo::Opac, 128)]);
+    for (algo, width) in cases {
         let mut spec = Spec::preset(algo);
-        spec.hidden = vec![64, 64];
-        spec.batch_size = 64;
+        spec.hidden = vec![width, width];
+        spec.batch_size = width;
         let mut engine = Engine::new(spec, 11, &low, &high, SEED).unwrap();
         let mut batch = Batch::default();
         let mut step = |engine: &mut Engine| {
-            replay.sample_into(64, &mut rng, &mut batch);
+            replay.sample_into(width, &mut rng, &mut batch);
             engine.update(&batch).unwrap();
         };
         for _ in 0..WARMUP {
@@ -49,11 +55,11 @@ fn live_heap_does_not_grow_over_training_steps() {
         }
         let grown = live_bytes() - live_before;
         let per_update = (allocations() - count_before) as f64 / MEASURED as f64;
-        println!("{algo}: {per_update:.1} allocations per update, live heap grew {grown} B");
+        println!("{algo} ({width} wide): {per_update:.1} allocations per update, live heap grew {grown} B");
         assert!(per_update > 0.0, "the counting allocator is not counting");
         assert!(
             grown <= 0,
-            "{algo}: live heap grew by {grown} bytes over {MEASURED} updates"
+            "{algo} ({width} wide): live heap grew by {grown} bytes over {MEASURED} updates"
         );
     }
 }

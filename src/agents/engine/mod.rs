@@ -13,6 +13,7 @@
 //!    `alpha log pi`), alpha (`J(alpha)`, Sec. 5), and the Polyak update of every target
 //!    network.
 
+use crate::agents::kernels::parallel::on_pool;
 use crate::agents::nets::adam::Adam;
 use crate::agents::nets::policy::{Actor, Bounds, Frozen, Mode, Scalar, Train};
 use crate::agents::nets::{all_finite, ensemble_forward, ensemble_forward_traced, Mlp};
@@ -603,6 +604,15 @@ impl Engine {
     /// [`Engine::update`], adding the wall time of each phase to `times` (for
     /// `opac bench`; the computation is the same).
     pub fn update_timed(
+        &mut self,
+        batch: &Batch,
+        times: &mut PhaseTimes,
+    ) -> Result<Metrics, EngineError> {
+        on_pool(|| self.update_here(batch, times))
+    }
+
+    /// [`Engine::update_timed`] on this thread.
+    fn update_here(
         &mut self,
         batch: &Batch,
         times: &mut PhaseTimes,

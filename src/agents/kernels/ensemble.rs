@@ -8,6 +8,13 @@
 //! side by side, `[f_1(X) | ... | f_M(X)]` (`n x M`, for networks of one output): the
 //! table of values the target rules read row by row.
 //!
+//! On several threads (see [`super::parallel`]) the forward pass runs by blocks of rows,
+//! each block through every layer of every member with no wait between layers (a last
+//! layer of one output, a matrix-vector product, runs whole after them); the backward
+//! pass runs its gradient chains (and the input's gradient) by the same row blocks,
+//! then every `dW_l,i` by blocks of its rows and `db_l,i` by blocks of its columns. Each
+//! element is summed as on one thread, so the bits do not depend on the thread count.
+//!
 //! ```text
 //! forward    H_0 = act(X [W_0,1 | ... | W_0,M] + [b_0,1 | ... | b_0,M])     one product
 //!            H_l,i = act(H_l-1,i W_l,i + b_l,i)        l = 1..L-1, member by member
@@ -27,14 +34,18 @@
 //! mask are element-wise (the mask's `0 + d` turns `-0` into `+0` as dfdx's sum does),
 //! so on [`Kernels::Gemm015`] the ensemble is bit-identical to the M networks one by
 //! one (tested below, and through the whole update in `engine::reference`). The input
-//! gets no gradient (it is a batch of state-action pairs).
+//! gets a gradient only when asked, `dX += sum_i G_0,i W_0,i^T` in member order (one
+//! network's pass through frozen parameters, the actor's through a critic); a batch of
+//! state-action pairs needs none.
 
 use super::linear::{
-    add_bias_act, add_row_sums, current_kernels, gemm_block, masked_grad, product, with_grad_buf,
-    with_scratch_buf, Copied, Kernels, View,
+    add_bias_act, add_row_sums, current_kernels, gemm, gemm_block, grad_bufs, masked_grad, Kernels,
+    Pooled, View,
 };
+use super::parallel::{ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS};
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
+use std::ops::Range;
 use std::sync::Arc;
 
 /// One layer of one member: its parameters `W: d_l x d_l+1` and `b: 1 x d_l+1` (with
@@ -57,9 +68,15 @@ pub type MemberLayers<R> = Vec<LayerParams<R>>;
 /// The MLPs `members` (all of the same sizes, ReLU between layers and after the last
 /// when `relu_last`) on the shared input `x` (`n x d_0`) as one tape op (see the module
 /// doc): returns `[f_1(x) | ... | f_M(x)]`. Parameters carrying a tape get their
-/// gradients; `x` gets none. [`Kernels::Dfdx`] has no ensemble form of its own: it
+/// gradients; `x` gets one when it carries a tape and `input_grad` is set.
+/// [`Kernels::Dfdx`] has no ensemble form of its own: it
 /// computes the products as [`Kernels::Gemm015`] does, which are dfdx's.
-pub fn ensemble_mlp<T, R>(x: Mat<T>, members: Vec<MemberLayers<R>>, relu_last: bool) -> Mat<T>
+pub fn ensemble_mlp<T, R>(
+    x: Mat<T>,
+    members: Vec<MemberLayers<R>>,
+    relu_last: bool,
+    input_grad: bool,
+) -> Mat<T>
 where
     T: Tape<f32, Cpu> + Merge<R>,
     R: Tape<f32, Cpu>,
@@ -110,11 +127,13 @@ where
         wv.push(wvs);
         bv.push(bvs);
     }
-    let backward = R::OWNS_TAPE;
+    let param_grads = R::OWNS_TAPE;
+    let x_grad = T::OWNS_TAPE && input_grad;
+    let backward = param_grads || x_grad;
 
-    let xv = Copied::of(&x);
+    let xv = Pooled::copy_of(&x);
 
-    // H_0 = act(X [W_0,1 | ... | W_0,M] + [b_0,1 | ... | b_0,M]), one product.
+    // The first layers side by side: [W_0,1 | ... | W_0,M] and [b_0,1 | ... | b_0,M].
     let (d1, w0) = (sizes[1], count * sizes[1]);
     let mut w_side = Vec::with_capacity(d0 * w0);
     for r in 0..d0 {
@@ -122,99 +141,503 @@ where
             w_side.extend_from_slice(&w[0][r * d1..(r + 1) * d1]);
         }
     }
-    let (a, b) = (View::rows(xv.data(), d0), View::rows(&w_side, w0));
-    let mut h0 = product(kernels, (n, d0, w0), a, b);
     let b0: Vec<f32> = bv.iter().flat_map(|b| b[0].iter().copied()).collect();
-    add_bias_act(&mut h0, &b0, relu_after(0), (w0, 0), None);
-
-    // Member by member: H_l,i = act(H_l-1,i W_l,i + b_l,i), the last layer's output
-    // into its block of Y.
     let out = sizes[depth];
     let width = count * out;
-    let mut y = if depth == 1 {
-        h0.clone()
-    } else {
-        vec![0.0f32; n * width]
-    };
-    // hidden[i][l - 1] = H_l,i for l = 1..L-1, kept for the backward pass.
-    let mut hidden: Vec<Vec<Vec<f32>>> = Vec::with_capacity(count);
-    for i in 0..count {
-        let mut chain: Vec<Vec<f32>> = Vec::new();
-        for l in 1..depth {
-            let (k, m) = (sizes[l], sizes[l + 1]);
-            let a = match chain.last() {
-                None => View::block(&h0, w0, i * k),
-                Some(h) => View::rows(h, k),
+
+    // Rows go through the whole chain block by block (see `parallel`), each block on
+    // its own thread; a last layer of one output is a matrix-vector product, which
+    // runs whole, member by member, after the blocks (on one block, in its chain).
+    let hidden_split = w0 >= MIN_SPLIT_COLS && (2..depth).all(|j| sizes[j] >= MIN_SPLIT_COLS);
+    let work = n * (d0 * w0 + count * (1..depth).map(|l| sizes[l] * sizes[l + 1]).sum::<usize>());
+    let rows = ranges(n, if hidden_split { row_blocks(n, work) } else { 1 });
+    let last_whole = rows.len() > 1 && depth >= 2 && out < MIN_SPLIT_COLS;
+    let mut y = vec![0.0f32; n * width];
+    // H_0 (all members), and hidden[i][l - 1] = H_l,i for l = 1..L-2: the backward
+    // pass keeps them; without one, the members take turns in one member's buffers
+    // (unless a last layer runs whole after them), which stay in cache.
+    let mut h0 = Pooled::scratch(if depth == 1 { 0 } else { n * w0 });
+    let kept = if backward || last_whole { count } else { 1 };
+    let mut hidden: Vec<Vec<Pooled>> = (0..kept)
+        .map(|_| (2..depth).map(|j| Pooled::scratch(n * sizes[j])).collect())
+        .collect();
+    {
+        let mut h0_blocks = (depth > 1).then(|| split_rows(h0.data_mut(), w0, &rows).into_iter());
+        let mut hidden_blocks: Vec<Vec<_>> = hidden
+            .iter_mut()
+            .map(|layers| {
+                let layers = layers.iter_mut().zip(2..depth);
+                layers
+                    .map(|(h, j)| split_rows(h.data_mut(), sizes[j], &rows).into_iter())
+                    .collect()
+            })
+            .collect();
+        let blocks: Vec<_> = rows
+            .iter()
+            .zip(split_rows(&mut y, width, &rows))
+            .map(|(r, y)| {
+                let h0 = h0_blocks.as_mut().and_then(Iterator::next);
+                let hidden: Vec<Vec<&mut [f32]>> = hidden_blocks
+                    .iter_mut()
+                    .map(|layers| {
+                        layers
+                            .iter_mut()
+                            .map(|h| h.next().expect("a block"))
+                            .collect()
+                    })
+                    .collect();
+                (r, y, h0, hidden)
+            })
+            .collect();
+        let (xd, wside) = (xv.data(), &w_side[..]);
+        run_blocks(blocks, |(r, y, h0, mut hidden)| {
+            // H_0 = act(X [W_0,1 | ... | W_0,M] + [b_0,1 | ... | b_0,M]), one product
+            // (into Y itself for networks of one layer).
+            let x_rows = View::rows(&xd[r.start * d0..r.end * d0], d0);
+            let Some(h0) = h0 else {
+                gemm(
+                    kernels,
+                    (r.len(), d0, w0),
+                    y,
+                    false,
+                    x_rows,
+                    View::rows(wside, w0),
+                );
+                add_bias_act(y, &b0, relu_after(0), (w0, 0), None);
+                return;
             };
-            let b = View::rows(&wv[i][l], m);
-            if l + 1 < depth {
-                let mut h = product(kernels, (n, k, m), a, b);
-                add_bias_act(&mut h, &bv[i][l], relu_after(l), (m, 0), None);
-                if !backward {
-                    chain.clear();
+            gemm(
+                kernels,
+                (r.len(), d0, w0),
+                h0,
+                false,
+                x_rows,
+                View::rows(wside, w0),
+            );
+            add_bias_act(h0, &b0, relu_after(0), (w0, 0), None);
+            // Member by member: H_l,i = act(H_l-1,i W_l,i + b_l,i), the last layer's
+            // output into its block of Y.
+            for i in 0..count {
+                let chain = &mut hidden[i.min(kept - 1)];
+                for l in 1..depth {
+                    let (k, m) = (sizes[l], sizes[l + 1]);
+                    let (done, rest) = chain.split_at_mut(l - 1);
+                    let a = match l {
+                        1 => View::block(h0, w0, i * k),
+                        _ => View::rows(&done[l - 2][..], k),
+                    };
+                    let b = View::rows(&wv[i][l], m);
+                    if l + 1 < depth {
+                        let h = &mut *rest[0];
+                        gemm(kernels, (r.len(), k, m), h, false, a, b);
+                        add_bias_act(h, &bv[i][l], relu_after(l), (m, 0), None);
+                    } else if !last_whole {
+                        gemm_block(kernels, (r.len(), k, m), (y, width, i * m), false, a, b);
+                        add_bias_act(y, &bv[i][l], relu_after(l), (width, i * m), None);
+                    }
                 }
-                chain.push(h);
-            } else {
-                gemm_block(kernels, (n, k, m), (&mut y, width, i * m), false, a, b);
-                add_bias_act(&mut y, &bv[i][l], relu_after(l), (width, i * m), None);
             }
-        }
-        if backward {
-            hidden.push(chain);
+        });
+    }
+    if last_whole {
+        let (l, k) = (depth - 1, sizes[depth - 1]);
+        let mut columns = vec![vec![0.0f32; n * out]; count];
+        let (h0, hidden) = (&h0, &hidden);
+        run_blocks(columns.iter_mut().enumerate().collect(), |(i, column)| {
+            let a = match l {
+                1 => View::block(h0.data(), w0, i * k),
+                _ => View::rows(hidden[i][l - 2].data(), k),
+            };
+            let b = View::rows(&wv[i][l], out);
+            gemm(kernels, (n, k, out), column, false, a, b);
+            add_bias_act(column, &bv[i][l], relu_after(l), (out, 0), None);
+        });
+        for (i, column) in columns.iter().enumerate() {
+            for (row, c) in y.chunks_exact_mut(width).zip(column.chunks_exact(out)) {
+                row[i * out..(i + 1) * out].copy_from_slice(c);
+            }
         }
     }
     // The ReLU masks read the forward values: H_l's for the hidden layers, Y's own for
     // a last ReLU (then kept).
     let y_values = (backward && relu_last).then(|| y.clone());
     let y = x.device().tensor_from_vec(y, (n, width));
-
     if backward {
         let y_key = y.clone();
         tape.add_backward_op(move |grads| {
-            let widest = sizes[1..].iter().max().copied().unwrap_or(1);
-            with_grad_buf(n * widest, |g_buf| {
-                with_scratch_buf(n * widest, |d_buf| -> Result<(), CpuError> {
-                    for i in 0..count {
-                        // G_L-1,i = 0 + dY_i (masked by Y_i > 0 with a last ReLU).
-                        let top = depth - 1;
-                        let g = &mut g_buf[..n * out];
-                        let dy = grads.get_or_alloc_mut(&y_key)?;
-                        let open = y_values.as_deref().map(|v| (v, width, i * out));
-                        masked_grad(g, out, (dy, width, i * out), open);
-                        for l in (0..=top).rev() {
-                            let (k, m) = (sizes[l], sizes[l + 1]);
-                            let g = &g_buf[..n * m];
-                            // db_l,i += sum over rows of G_l,i
-                            add_row_sums(grads.get_or_alloc_mut(&biases[i][l])?, g);
-                            // dW_l,i (k x m) += H_l-1,i^T (k x n) G_l,i (n x m)
-                            let at = match l {
-                                0 => View::transposed(xv.data(), d0),
-                                1 => View::block_transposed(&h0, w0, i * k),
-                                _ => View::transposed(&hidden[i][l - 2], k),
-                            };
-                            let dw = grads.get_or_alloc_mut(&weights[i][l])?;
-                            let gv = View::rows(g, m);
-                            gemm_block(kernels, (k, n, m), (&mut dw[..], m, 0), true, at, gv);
-                            if l == 0 {
-                                break;
-                            }
-                            // G_l-1,i = (G_l,i W_l,i^T) * 1[H_l-1,i > 0]
-                            let wt = View::transposed(&wv[i][l], m);
-                            let d = &mut d_buf[..n * k];
-                            gemm_block(kernels, (n, m, k), (d, k, 0), false, gv, wt);
-                            let h = match l {
-                                1 => (&h0[..], w0, i * k),
-                                _ => (&hidden[i][l - 2][..], k, 0),
-                            };
-                            masked_grad(&mut g_buf[..n * k], k, (&d_buf[..n * k], k, 0), Some(h));
-                        }
-                    }
-                    Ok(())
-                })
-            })
+            let back = BackwardPass {
+                kernels,
+                n,
+                sizes: &sizes,
+                x: xv.data(),
+                h0: h0.data(),
+                hidden: &hidden,
+                wv: &wv,
+                y_open: y_values.as_deref(),
+            };
+            let input = x_grad.then_some(&x);
+            let params = param_grads.then_some((&weights[..], &biases[..]));
+            let rows = back.row_blocks(x_grad);
+            if rows.len() == 1 {
+                back.on_one_block(grads, &y_key, input, params)
+            } else {
+                back.by_row_blocks(grads, &rows, &y_key, input, params)
+            }
         });
     }
     y.put_tape(tape)
+}
+
+/// The backward pass of [`ensemble_mlp`]: what each member's layers read in the
+/// forward pass, and the members' weights.
+struct BackwardPass<'a> {
+    kernels: Kernels,
+    /// Rows of the batch.
+    n: usize,
+    /// `d_0 .. d_L`.
+    sizes: &'a [usize],
+    /// The input, `n x d_0`.
+    x: &'a [f32],
+    /// `H_0` of every member side by side, `n x M d_1`.
+    h0: &'a [f32],
+    /// `hidden[i][l - 1] = H_l,i`, `l = 1..L-2`.
+    hidden: &'a [Vec<Pooled>],
+    /// `wv[i][l]`: member i's `W_l`, row-major.
+    wv: &'a [Vec<Arc<Vec<f32>>>],
+    /// The output `Y`, where a last ReLU masks its gradient.
+    y_open: Option<&'a [f32]>,
+}
+
+/// Each member's `(W_l, b_l)` tensors, the keys of their gradients.
+type ParamKeys<'a> = (&'a [Vec<Mat>], &'a [Vec<Mat>]);
+
+impl BackwardPass<'_> {
+    fn count(&self) -> usize {
+        self.wv.len()
+    }
+
+    fn depth(&self) -> usize {
+        self.sizes.len() - 1
+    }
+
+    /// `M d_L`, the width of `Y`.
+    fn width(&self) -> usize {
+        self.count() * self.sizes[self.depth()]
+    }
+
+    /// `G_l,i` for one member's every layer, `n x d_l+1` each: the length of their
+    /// buffer.
+    fn chain_len(&self) -> usize {
+        self.sizes[1..].iter().map(|m| self.n * m).sum()
+    }
+
+    /// The row blocks of the gradient chains: none where a product of them has one
+    /// output column (see `parallel`).
+    fn row_blocks(&self, x_grad: bool) -> Vec<Range<usize>> {
+        let (s, depth) = (self.sizes, self.depth());
+        let splits =
+            (1..depth).all(|l| s[l] >= MIN_SPLIT_COLS) && (!x_grad || s[0] >= MIN_SPLIT_COLS);
+        let chain: usize = (1..depth).map(|l| s[l] * s[l + 1]).sum();
+        let work = self.n * self.count() * (chain + if x_grad { s[0] * s[1] } else { 0 });
+        ranges(self.n, if splits { row_blocks(self.n, work) } else { 1 })
+    }
+
+    /// Rows `r` of `H_l-1,i`, the input of member `i`'s layer `l >= 1`, as `(data, row
+    /// stride, first column)`.
+    fn input_rows(&self, i: usize, l: usize, r: &Range<usize>) -> (&[f32], usize, usize) {
+        let k = self.sizes[l];
+        let w0 = self.count() * self.sizes[1];
+        match l {
+            1 => (&self.h0[r.start * w0..r.end * w0], w0, i * k),
+            _ => (&self.hidden[i][l - 2].data()[r.start * k..r.end * k], k, 0),
+        }
+    }
+
+    /// `H_l-1,i^T` (`H_-1 = X`) from its row `first` on: the left operand of a block of
+    /// `dW_l,i`'s rows.
+    fn input_transposed(&self, i: usize, l: usize, first: usize) -> View<'_> {
+        let w0 = self.count() * self.sizes[1];
+        match l {
+            0 => View::block_transposed(self.x, self.sizes[0], first),
+            1 => View::block_transposed(self.h0, w0, i * self.sizes[1] + first),
+            _ => View::block_transposed(self.hidden[i][l - 2].data(), self.sizes[l], first),
+        }
+    }
+
+    /// Member `i`'s gradients on rows `r` (`dy`: those rows of `dY`), top layer down
+    /// into `gs`, each `G_l,i` handed to `done` once final; then, given `dx` (those rows
+    /// of `dX`), `dX += G_0,i W_0,i^T`. `d_buf` holds `r` rows of the widest layer.
+    fn member_chain(
+        &self,
+        (i, r): (usize, &Range<usize>),
+        dy: &[f32],
+        gs: &mut [&mut [f32]],
+        d_buf: &mut [f32],
+        dx: Option<&mut [f32]>,
+        done: &mut dyn FnMut(usize, &[f32]),
+    ) {
+        let (s, top, kernels) = (self.sizes, self.depth() - 1, self.kernels);
+        let (out, width) = (s[top + 1], self.width());
+        // G_L-1,i = 0 + dY_i (masked by Y_i > 0 with a last ReLU).
+        let open = self
+            .y_open
+            .map(|v| (&v[r.start * width..r.end * width], width, i * out));
+        masked_grad(&mut *gs[top], out, (dy, width, i * out), open);
+        done(top, gs[top]);
+        for l in (1..=top).rev() {
+            let (k, m) = (s[l], s[l + 1]);
+            // G_l-1,i = (G_l,i W_l,i^T) * 1[H_l-1,i > 0]
+            let d = &mut d_buf[..r.len() * k];
+            let (below, above) = gs.split_at_mut(l);
+            let (gv, wt) = (View::rows(above[0], m), View::transposed(&self.wv[i][l], m));
+            gemm(kernels, (r.len(), m, k), d, false, gv, wt);
+            masked_grad(
+                &mut *below[l - 1],
+                k,
+                (d, k, 0),
+                Some(self.input_rows(i, l, r)),
+            );
+            done(l - 1, below[l - 1]);
+        }
+        // dX += G_0,i W_0,i^T
+        if let Some(dx) = dx {
+            let (gv, wt) = (
+                View::rows(gs[0], s[1]),
+                View::transposed(&self.wv[i][0], s[1]),
+            );
+            gemm(kernels, (r.len(), s[1], s[0]), dx, true, gv, wt);
+        }
+    }
+
+    /// `db_l,i[c..] += sum over rows of G_l,i` and `dW_l,i[r] += H_l-1,i^T[r] G_l,i`
+    /// for a block of `dW`'s rows `r` and `db`'s columns from `c`.
+    fn param_grads(
+        &self,
+        (i, l): (usize, usize),
+        g: &[f32],
+        (r, c): (Range<usize>, usize),
+        db: &mut [f32],
+        dw: &mut [f32],
+    ) {
+        let m = self.sizes[l + 1];
+        add_row_sums(db, g, m, c);
+        let at = self.input_transposed(i, l, r.start);
+        gemm(
+            self.kernels,
+            (r.len(), self.n, m),
+            dw,
+            true,
+            at,
+            View::rows(g, m),
+        );
+    }
+
+    /// The whole backward pass on this thread, member by member as on one core: each
+    /// layer's parameter gradients right after its `G` (still in cache), each gradient
+    /// buffer taken from dfdx just before it is first written, one member's `G` at a
+    /// time.
+    fn on_one_block(
+        &self,
+        grads: &mut Gradients<f32, Cpu>,
+        y_key: &Mat,
+        input: Option<&Mat>,
+        params: Option<ParamKeys>,
+    ) -> Result<(), CpuError> {
+        let (n, depth) = (self.n, self.depth());
+        let widest = self.sizes[1..depth].iter().copied().max().unwrap_or(0);
+        let (mut g_one, mut d_buf) = (
+            Pooled::scratch(self.chain_len()),
+            Pooled::scratch(n * widest),
+        );
+        let mut dy = Pooled::scratch(n * self.width());
+        dy.data_mut()
+            .copy_from_slice(grads.get_or_alloc_mut(y_key)?);
+        let mut failed = None;
+        for i in 0..self.count() {
+            let mut gs = split_layers(g_one.data_mut(), n, &self.sizes[1..]);
+            let mut done = |l: usize, g: &[f32]| {
+                let Some((weights, biases)) = params else {
+                    return;
+                };
+                // db_l,i += sum over rows of G_l,i, dW_l,i += H_l-1,i^T G_l,i
+                let result = (|| -> Result<(), CpuError> {
+                    let m = self.sizes[l + 1];
+                    add_row_sums(grads.get_or_alloc_mut(&biases[i][l])?, g, m, 0);
+                    let at = self.input_transposed(i, l, 0);
+                    let dw = grads.get_or_alloc_mut(&weights[i][l])?;
+                    gemm(
+                        self.kernels,
+                        (self.sizes[l], n, m),
+                        dw,
+                        true,
+                        at,
+                        View::rows(g, m),
+                    );
+                    Ok(())
+                })();
+                if let Err(e) = result {
+                    failed.get_or_insert(e);
+                }
+            };
+            self.member_chain(
+                (i, &(0..n)),
+                dy.data(),
+                &mut gs,
+                d_buf.data_mut(),
+                None,
+                &mut done,
+            );
+            if let Some(e) = failed.take() {
+                return Err(e);
+            }
+            if let Some(x) = input {
+                let (gv, wt) = (
+                    View::rows(gs[0], self.sizes[1]),
+                    View::transposed(&self.wv[i][0], self.sizes[1]),
+                );
+                let dx = grads.get_or_alloc_mut(x)?;
+                gemm(
+                    self.kernels,
+                    (n, self.sizes[1], self.sizes[0]),
+                    dx,
+                    true,
+                    gv,
+                    wt,
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// The backward pass on the pool: the gradient chains by the row blocks `rows`,
+    /// each through every member in turn (so that the members' input gradients add up
+    /// in member order), then the parameters' gradients by blocks of `dW`'s rows and
+    /// `db`'s columns.
+    fn by_row_blocks(
+        &self,
+        grads: &mut Gradients<f32, Cpu>,
+        rows: &[Range<usize>],
+        y_key: &Mat,
+        input: Option<&Mat>,
+        params: Option<ParamKeys>,
+    ) -> Result<(), CpuError> {
+        let (n, depth, width) = (self.n, self.depth(), self.width());
+        let mut keys = vec![y_key];
+        keys.extend(input);
+        if let Some((weights, biases)) = params {
+            for (ws, bs) in weights.iter().zip(biases) {
+                for (w, b) in ws.iter().zip(bs) {
+                    keys.extend([b, w]);
+                }
+            }
+        }
+        let mut bufs = grad_bufs(grads, &keys)?.into_iter();
+        let dy: &[f32] = bufs.next().expect("dY");
+        let dx = input.map(|_| bufs.next().expect("dX"));
+        let g_len = self.chain_len();
+        let mut g_all = Pooled::scratch(self.count() * g_len);
+        {
+            let mut per_member: Vec<Vec<_>> =
+                split_rows(g_all.data_mut(), g_len, &ranges(self.count(), self.count()))
+                    .into_iter()
+                    .map(|g| {
+                        let layers = split_layers(g, n, &self.sizes[1..]).into_iter();
+                        layers
+                            .zip(&self.sizes[1..])
+                            .map(|(g, &m)| split_rows(g, m, rows).into_iter())
+                            .collect()
+                    })
+                    .collect();
+            let mut dx_blocks = dx.map(|dx| split_rows(dx, self.sizes[0], rows).into_iter());
+            let units: Vec<_> = rows
+                .iter()
+                .map(|r| {
+                    let gs: Vec<Vec<&mut [f32]>> = per_member
+                        .iter_mut()
+                        .map(|layers| {
+                            layers
+                                .iter_mut()
+                                .map(|g| g.next().expect("a block"))
+                                .collect()
+                        })
+                        .collect();
+                    (r, gs, dx_blocks.as_mut().and_then(Iterator::next))
+                })
+                .collect();
+            let widest = self.sizes[1..depth].iter().copied().max().unwrap_or(0);
+            run_blocks(units, |(r, mut gs, mut dx)| {
+                let mut d_buf = Pooled::scratch(r.len() * widest);
+                let dy = &dy[r.start * width..r.end * width];
+                for (i, gs) in gs.iter_mut().enumerate() {
+                    let at = (i, r);
+                    self.member_chain(
+                        at,
+                        dy,
+                        gs,
+                        d_buf.data_mut(),
+                        dx.as_deref_mut(),
+                        &mut |_, _| {},
+                    );
+                }
+            });
+        }
+        if params.is_none() {
+            return Ok(());
+        }
+        let g_all = g_all.data();
+        let mut units = Vec::new();
+        for i in 0..self.count() {
+            let mut g_layers =
+                split_layers_ref(&g_all[i * g_len..(i + 1) * g_len], n, &self.sizes[1..]);
+            for l in 0..depth {
+                let (k, m) = (self.sizes[l], self.sizes[l + 1]);
+                let (db, dw) = (bufs.next().expect("db"), bufs.next().expect("dW"));
+                let parts = if m >= MIN_SPLIT_COLS {
+                    row_blocks(k, k * n * m)
+                } else {
+                    1
+                };
+                let (w_rows, b_cols) = (ranges(k, parts), ranges(m, parts));
+                let g = g_layers.next().expect("G_l");
+                let dbs = split_rows(db, 1, &b_cols).into_iter();
+                let dws = split_rows(dw, m, &w_rows).into_iter();
+                for (((r, c), db), dw) in w_rows.iter().zip(&b_cols).zip(dbs).zip(dws) {
+                    units.push(((i, l), g, (r.clone(), c.start), db, dw));
+                }
+            }
+        }
+        run_blocks(units, |(at, g, block, db, dw)| {
+            self.param_grads(at, g, block, db, dw)
+        });
+        Ok(())
+    }
+}
+
+/// `g` cut into consecutive `n x widths[j]` matrices.
+fn split_layers<'a>(g: &'a mut [f32], n: usize, widths: &[usize]) -> Vec<&'a mut [f32]> {
+    let rows: Vec<Range<usize>> = widths
+        .iter()
+        .scan(0, |at, w| {
+            let r = *at..*at + n * w;
+            *at = r.end;
+            Some(r)
+        })
+        .collect();
+    split_rows(g, 1, &rows)
+}
+
+/// [`split_layers`], read-only.
+fn split_layers_ref<'a>(
+    g: &'a [f32],
+    n: usize,
+    widths: &'a [usize],
+) -> impl Iterator<Item = &'a [f32]> + 'a {
+    let mut rest = g;
+    widths.iter().map(move |w| {
+        let (layer, tail) = rest.split_at(n * w);
+        rest = tail;
+        layer
+    })
 }
 
 #[cfg(test)]
@@ -239,10 +662,16 @@ mod tests {
         relu_last: bool,
     }
 
-    /// The outputs side by side and every parameter's gradient of `sum(Y * C)`, either
-    /// through [`ensemble_mlp`] or network by network through [`linear`] (itself
-    /// bit-identical to dfdx's ops) with the columns concatenated.
-    fn outputs_and_grads(kernels: Kernels, fused: bool, case: &Case) -> (Vec<f32>, Vec<Vec<f32>>) {
+    /// The outputs side by side and every parameter's gradient of `sum(Y * C)` (then the
+    /// input's, with `input_grad`), either through [`ensemble_mlp`] or network by
+    /// network through [`linear`] (itself bit-identical to dfdx's ops) with the columns
+    /// concatenated.
+    fn outputs_and_grads(
+        kernels: Kernels,
+        fused: bool,
+        case: &Case,
+        input_grad: bool,
+    ) -> (Vec<f32>, Vec<Vec<f32>>) {
         let dev = device();
         let mut rng = ChaCha8Rng::seed_from_u64(SEED);
         let mut draw = |len| (0..len).map(|_| rng.gen_range(-1.0f32..1.0)).collect();
@@ -288,12 +717,13 @@ mod tests {
             let depth = sizes.len() - 1;
             let y = if fused {
                 let members = traced.into_iter().map(with_values).collect();
-                ensemble_mlp(xt, members, case.relu_last)
+                ensemble_mlp(xt, members, case.relu_last, input_grad)
             } else {
                 let cols = traced.into_iter().map(|layers| {
                     let mut h = xt.retaped();
                     for (l, (w, b)) in layers.into_iter().enumerate() {
-                        h = linear(h, w, b, l + 1 < depth || case.relu_last, l > 0);
+                        let relu = l + 1 < depth || case.relu_last;
+                        h = linear(h, w, b, relu, l > 0 || input_grad);
                     }
                     h
                 });
@@ -302,11 +732,14 @@ mod tests {
             };
             let yv = y.retaped::<NoneTape>().as_vec();
             let grads = (y * c.clone()).sum::<(), _>().backward();
-            let g = params
+            let mut g: Vec<Vec<f32>> = params
                 .iter()
                 .flatten()
                 .flat_map(|(w, b)| [grads.get(w).as_vec(), grads.get(b).as_vec()])
                 .collect();
+            if input_grad {
+                g.push(grads.get(&x).as_vec());
+            }
             (yv, g)
         })
     }
@@ -357,8 +790,8 @@ mod tests {
     fn ensemble_on_gemm_0_15_is_bit_identical_to_its_members_one_by_one() {
         for case in &CASES {
             let what = format!("{} x {:?}", case.members, case.sizes);
-            let (y_f, g_f) = outputs_and_grads(Kernels::Gemm015, true, case);
-            let (y_s, g_s) = outputs_and_grads(Kernels::Gemm015, false, case);
+            let (y_f, g_f) = outputs_and_grads(Kernels::Gemm015, true, case, false);
+            let (y_s, g_s) = outputs_and_grads(Kernels::Gemm015, false, case, false);
             assert_eq!(bits(&y_f), bits(&y_s), "{what}: Y");
             assert_eq!(g_f.len(), g_s.len());
             for (j, (a, b)) in g_f.iter().zip(&g_s).enumerate() {
@@ -382,11 +815,71 @@ mod tests {
             (num / den).sqrt()
         };
         for case in &CASES {
-            let (y_f, g_f) = outputs_and_grads(Kernels::Fast, true, case);
-            let (y_s, g_s) = outputs_and_grads(Kernels::Gemm015, false, case);
+            let (y_f, g_f) = outputs_and_grads(Kernels::Fast, true, case, false);
+            let (y_s, g_s) = outputs_and_grads(Kernels::Gemm015, false, case, false);
             assert!(rel(&y_f, &y_s) < 1e-5, "{:?}", case.sizes);
             for (a, b) in g_f.iter().zip(&g_s) {
                 assert!(rel(a, b) < 1e-5, "{:?}", case.sizes);
+            }
+        }
+    }
+
+    /// Single networks as `Mlp`'s passes run them: a critic's through frozen parameters
+    /// to its input (the actor's loss), an actor's trunk (a last ReLU), and a small one.
+    const ONE_MEMBER_CASES: [Case; 3] = [
+        Case {
+            members: 1,
+            n: 256,
+            sizes: &[14, 512, 512, 1],
+            relu_last: false,
+        },
+        Case {
+            members: 1,
+            n: 256,
+            sizes: &[11, 512, 512],
+            relu_last: true,
+        },
+        Case {
+            members: 1,
+            n: 8,
+            sizes: &[5, 16, 1],
+            relu_last: false,
+        },
+    ];
+
+    /// With the input's gradient asked for, one member is bit-identical to its network
+    /// through the fused layer, input gradient included, on both kernels; several
+    /// members add their input gradients in member order, dfdx's sum of the networks
+    /// one by one in the reverse order, so these agree to rounding (1e-5 relative, as
+    /// above) and the parameters' gradients bit for bit.
+    #[test]
+    fn the_input_gradient_matches_the_networks_one_by_one() {
+        let rel = |a: &[f32], b: &[f32]| {
+            let num: f64 = a.iter().zip(b).map(|(x, y)| ((x - y) as f64).powi(2)).sum();
+            let den: f64 = b.iter().map(|y| (*y as f64).powi(2)).sum();
+            (num / den).sqrt()
+        };
+        for kernels in [Kernels::Gemm015, Kernels::Fast] {
+            for case in ONE_MEMBER_CASES.iter().chain(&CASES) {
+                let what = format!("{kernels:?} {} x {:?}", case.members, case.sizes);
+                let (y_f, g_f) = outputs_and_grads(kernels, true, case, true);
+                let (y_s, g_s) = outputs_and_grads(kernels, false, case, true);
+                let (dx_f, dx_s) = (g_f.last().unwrap(), g_s.last().unwrap());
+                assert!(dx_f.iter().any(|v| *v != 0.0), "{what}: dX is all zero");
+                if case.members == 1 {
+                    assert_eq!(bits(&y_f), bits(&y_s), "{what}: Y");
+                    for (j, (a, b)) in g_f.iter().zip(&g_s).enumerate() {
+                        assert_eq!(bits(a), bits(b), "{what}: gradient {j}");
+                    }
+                } else {
+                    assert!(rel(dx_f, dx_s) < 1e-5, "{what}: dX");
+                    if kernels == Kernels::Gemm015 {
+                        let params = g_f.len() - 1;
+                        for (j, (a, b)) in g_f[..params].iter().zip(&g_s).enumerate() {
+                            assert_eq!(bits(a), bits(b), "{what}: gradient {j}");
+                        }
+                    }
+                }
             }
         }
     }
@@ -407,7 +900,7 @@ mod tests {
             vec![layer(vec![1.0, 0.0, 0.0, 1.0], vec![0.0, 0.0])],
             vec![layer(vec![1.0, 1.0, 0.0, 1.0], vec![-4.0, 0.0])],
         ];
-        let y = ensemble_mlp(x, members, true);
+        let y = ensemble_mlp(x, members, true, false);
         // Row 1: (1, 2) | relu(1 - 4, 1 + 2) = (0, 3); row 2: relu(3, -1) = (3, 0) |
         // relu(3 - 4, 3 - 1) = (0, 2).
         assert_eq!(y.as_vec(), vec![1.0, 2.0, 0.0, 3.0, 3.0, 0.0, 0.0, 2.0]);

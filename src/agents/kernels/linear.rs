@@ -20,16 +20,24 @@
 //! keeps what it needs of them. The element-wise passes (bias and ReLU, the mask, the
 //! bias gradient) run at the widest vector width the CPU has.
 //!
+//! Each pass is split across rayon's pool without changing a bit (see
+//! [`super::parallel`]): the forward pass and the backward pass's first half (the mask,
+//! `dX`) by blocks of rows, its second half (`db`, `dW`) by blocks of `dW`'s rows and
+//! `db`'s columns, so that every sum over the batch is still one product's.
+//!
 //! [`with_kernels`] selects what computes the products on this thread: [`Kernels::Fast`]
 //! (the default), [`Kernels::Gemm015`] (the fused op on dfdx's own `gemm` with dfdx's
 //! order of every sum, so bit-identical to dfdx; its tests rest on that) or
 //! [`Kernels::Dfdx`] (dfdx's four ops themselves: the reference step).
 
+use crate::agents::kernels::parallel::{
+    ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS,
+};
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
-use std::cell::{Cell, RefCell};
-use std::sync::Arc;
+use std::cell::Cell;
+use std::sync::{Arc, Mutex};
 use std::thread::LocalKey;
 
 /// What computes a dense layer (see the module doc).
@@ -47,37 +55,10 @@ thread_local! {
     static KERNELS: Cell<Kernels> = const { Cell::new(Kernels::Fast) };
     /// Threads of the products on this thread, when [`on_one_thread`] says so.
     static ONE_THREAD: Cell<bool> = const { Cell::new(false) };
-    /// Buffers for [`Copied`] operands, returned when dropped.
-    static POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
-    /// The masked output gradient of the backward pass.
-    static G_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-    /// A second gradient buffer, for the ensemble's input gradients before their mask.
-    static SCRATCH_BUF: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-}
-
-/// Runs `f` on `buf`'s first `len` elements, growing it (never shrinking) first.
-fn with_grown<R>(buf: &RefCell<Vec<f32>>, len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
-    let g = &mut *buf.borrow_mut();
-    if g.len() < len {
-        g.resize(len, 0.0);
-    }
-    f(&mut g[..len])
-}
-
-/// Runs `f` on this thread's buffer for the masked output gradient, `len` long. The
-/// buffer only grows, so that layers of other sizes in between (the actor's, the
-/// ensemble's) never make it zero-fill again.
-pub(super) fn with_grad_buf<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
-    G_BUF.with(|b| with_grown(b, len, f))
-}
-
-/// [`with_grad_buf`] on a second buffer, for use inside it.
-pub(super) fn with_scratch_buf<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
-    SCRATCH_BUF.with(|b| with_grown(b, len, f))
 }
 
 /// The kernels in force on this thread (see [`with_kernels`]).
-pub(super) fn current_kernels() -> Kernels {
+pub(crate) fn current_kernels() -> Kernels {
     KERNELS.with(Cell::get)
 }
 
@@ -112,7 +93,7 @@ pub fn on_one_thread<R>(f: impl FnOnce() -> R) -> R {
 }
 
 /// The threads a product may use here: rayon's pool's, or 1 inside [`on_one_thread`].
-fn product_threads() -> usize {
+pub(super) fn product_threads() -> usize {
     if ONE_THREAD.with(Cell::get) {
         1
     } else {
@@ -193,23 +174,6 @@ pub fn gemm_block(
     }
 }
 
-/// `a (m x k) b (k x n)` into a new row-major vector, written without zeroing it first.
-pub(super) fn product(
-    kernels: Kernels,
-    (m, k, n): (usize, usize, usize),
-    a: View,
-    b: View,
-) -> Vec<f32> {
-    let mut out: Vec<f32> = Vec::with_capacity(m * n);
-    // SAFETY: without accumulation gemm writes every element of the m x n destination
-    // and reads none, so all m * n elements are initialised before the length is set.
-    unsafe {
-        gemm_raw(kernels, (m, k, n), out.as_mut_ptr(), n, false, a, b);
-        out.set_len(m * n);
-    }
-    out
-}
-
 /// # Safety
 /// `dst` must be valid for writes of an `m x n` matrix whose rows are `dst_rs` apart
 /// (and reads, when `accumulate`), and alias neither operand.
@@ -270,46 +234,104 @@ unsafe fn gemm_raw(
     }
 }
 
-/// Most buffers [`POOL`] keeps (a step of the paper's networks holds about 20 at once).
+/// Most buffers [`POOL`] keeps (a step of the paper's networks holds about 40 at once).
 const POOL_MAX: usize = 64;
 
-/// A copy of a tensor's data (dfdx 0.13 lends no slice of it) in a buffer taken from
-/// this thread's pool and given back when dropped, so that copies need no fresh
-/// allocation or zeroing once the pool has warmed up.
-pub(super) struct Copied {
+/// Buffers for [`Pooled`], returned when dropped. One pool for every thread: a step may
+/// run on any thread of rayon's pool, and a buffer taken on one is often given back on
+/// another.
+static POOL: Mutex<Vec<Vec<f32>>> = Mutex::new(Vec::new());
+
+/// [`POOL`], whatever a thread that panicked holding it left there (buffers only).
+fn pool() -> std::sync::MutexGuard<'static, Vec<Vec<f32>>> {
+    POOL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// A buffer taken from [`POOL`] and given back when dropped, so that copies and scratch
+/// space need no fresh allocation or zeroing once the pool has warmed up.
+pub(super) struct Pooled {
     buf: Vec<f32>,
     len: usize,
 }
 
-impl Copied {
-    pub(super) fn of(t: &Mat) -> Copied {
-        let (r, c) = *t.shape();
-        let len = r * c;
-        let mut buf = POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+impl Pooled {
+    /// `len` elements whose values are whatever the buffer held last: for a destination
+    /// that is written whole before it is read.
+    pub(super) fn scratch(len: usize) -> Pooled {
+        // The smallest buffer that is long enough, else the longest (grown): each step
+        // asks for the same lengths, so after one step nothing grows any more.
+        let mut buf = {
+            let mut pool = pool();
+            let fits = (0..pool.len())
+                .filter(|&i| pool[i].len() >= len)
+                .min_by_key(|&i| pool[i].len());
+            let pick = fits.or_else(|| (0..pool.len()).max_by_key(|&i| pool[i].len()));
+            pick.map(|i| pool.swap_remove(i)).unwrap_or_default()
+        };
         // Grown, never shrunk: zeroes are written only past the largest length so far.
         if buf.len() < len {
             buf.resize(len, 0.0);
         }
-        t.copy_into(&mut buf[..len]);
-        Copied { buf, len }
+        Pooled { buf, len }
+    }
+
+    /// A copy of a tensor's data (dfdx 0.13 lends no slice of it).
+    pub(super) fn copy_of(t: &Mat) -> Pooled {
+        let (r, c) = *t.shape();
+        let mut p = Pooled::scratch(r * c);
+        t.copy_into(p.data_mut());
+        p
     }
 
     pub(super) fn data(&self) -> &[f32] {
         &self.buf[..self.len]
     }
+
+    pub(super) fn data_mut(&mut self) -> &mut [f32] {
+        &mut self.buf[..self.len]
+    }
 }
 
-impl Drop for Copied {
+impl Drop for Pooled {
     fn drop(&mut self) {
         let buf = std::mem::take(&mut self.buf);
-        // During thread teardown the pool may be gone; the buffer is then just freed.
-        let _ = POOL.try_with(|p| {
-            let mut p = p.borrow_mut();
-            if p.len() < POOL_MAX {
-                p.push(buf);
-            }
-        });
+        let mut pool = pool();
+        if pool.len() < POOL_MAX {
+            pool.push(buf);
+        }
     }
+}
+
+/// The gradient buffers of the distinct tensors `keys` all at once (allocated as zeros
+/// where absent), in their order: dfdx 0.13 lends one at a time.
+pub(super) fn grad_bufs<'g>(
+    grads: &'g mut Gradients<f32, Cpu>,
+    keys: &[&Mat],
+) -> Result<Vec<&'g mut [f32]>, CpuError> {
+    for k in keys {
+        grads.try_alloc_for(*k)?;
+    }
+    // Allocation is over, so the buffers stay where they are while the slices live.
+    let mut spans: Vec<(*mut f32, usize)> = Vec::with_capacity(keys.len());
+    for k in keys {
+        let g = grads.get_or_alloc_mut(*k)?;
+        spans.push((g.as_mut_ptr(), g.len()));
+    }
+    let mut sorted: Vec<(usize, usize)> = spans.iter().map(|&(p, l)| (p as usize, l)).collect();
+    sorted.retain(|&(_, l)| l > 0);
+    sorted.sort_unstable();
+    assert!(
+        sorted
+            .windows(2)
+            .all(|w| w[0].0 + std::mem::size_of::<f32>() * w[0].1 <= w[1].0),
+        "gradient buffers of distinct tensors"
+    );
+    // SAFETY: each span is one live gradient buffer inside `grads`, borrowed mutably for
+    // 'g, and no two overlap (asserted above).
+    Ok(spans
+        .into_iter()
+        .map(|(p, l)| unsafe { std::slice::from_raw_parts_mut(p, l) })
+        .collect())
 }
 
 elementwise_simd! {
@@ -366,10 +388,15 @@ elementwise_simd! {
 }
 
 elementwise_simd! {
-    // `db[j] += g[i, j]` for each row `i` in order.
-    pub(super) fn add_row_sums(db: &mut [f32], g: &[f32]) {
-        for row in g.chunks_exact(db.len()) {
-            for (d, gj) in db.iter_mut().zip(row) {
+    // `db[j] += g[i, first + j]` for each row `i` in order, the rows of `g` `row_stride`
+    // long.
+    pub(super) fn add_row_sums(db: &mut [f32], g: &[f32], row_stride: usize, first: usize) {
+        let cols = db.len();
+        if cols == 0 {
+            return;
+        }
+        for row in g.chunks_exact(row_stride) {
+            for (d, gj) in db.iter_mut().zip(&row[first..first + cols]) {
                 *d += gj;
             }
         }
@@ -406,6 +433,74 @@ elementwise_simd! {
             }
         }
     }
+}
+
+/// The backward pass's first half, by row blocks: `G = 0 + dY` where the ReLU was open
+/// (dfdx's ReLU then sum backward, `-0` made `+0`; all of `dY` without a ReLU, when
+/// `open` is empty), then, given `W`'s values, `dX (n x k) += G (n x m) W^T (m x k)`.
+fn input_grad_pass(
+    kernels: Kernels,
+    (n, k, m): (usize, usize, usize),
+    g: &mut [f32],
+    dy: &[f32],
+    open: &[bool],
+    input: Option<(&Values, &mut [f32])>,
+) {
+    let work = if input.is_some() { n * m * k } else { n * m };
+    let rows = ranges(
+        n,
+        if k >= MIN_SPLIT_COLS {
+            row_blocks(n, work)
+        } else {
+            1
+        },
+    );
+    let (w, dx) = input.unzip();
+    let mut dx_blocks = dx.map(|dx| split_rows(dx, k, &rows).into_iter());
+    let blocks: Vec<_> = rows
+        .iter()
+        .zip(split_rows(g, m, &rows))
+        .map(|(r, g)| (r, g, dx_blocks.as_mut().and_then(Iterator::next)))
+        .collect();
+    run_blocks(blocks, |(r, g, dx)| {
+        let open = (!open.is_empty()).then(|| &open[r.start * m..r.end * m]);
+        mask_grad(g, &dy[r.start * m..r.end * m], open);
+        if let (Some(w), Some(dx)) = (w, dx) {
+            let (gv, wt) = (View::rows(g, m), View::transposed(w.data(), m));
+            gemm(kernels, (r.len(), m, k), dx, true, gv, wt);
+        }
+    });
+}
+
+/// The backward pass's second half: `db += sum_rows G` and `dW (k x m) += X^T (k x n)
+/// G (n x m)`, by blocks of `dW`'s rows and `db`'s columns, so that each element is
+/// still summed over every row of `G` in order.
+fn param_grad_pass(
+    kernels: Kernels,
+    (n, k, m): (usize, usize, usize),
+    g: &[f32],
+    x: &[f32],
+    db: &mut [f32],
+    dw: &mut [f32],
+) {
+    let parts = if m >= MIN_SPLIT_COLS {
+        row_blocks(k, k * n * m)
+    } else {
+        1
+    };
+    let (w_rows, b_cols) = (ranges(k, parts), ranges(m, parts));
+    let mut db_blocks = split_rows(db, 1, &b_cols).into_iter();
+    let blocks: Vec<_> = w_rows
+        .iter()
+        .zip(split_rows(dw, m, &w_rows))
+        .zip(&b_cols)
+        .map(|((r, dw), c)| (r, dw, c, db_blocks.next().expect("as many blocks")))
+        .collect();
+    run_blocks(blocks, |(r, dw, c, db)| {
+        add_row_sums(db, g, m, c.start);
+        let xt = View::block_transposed(x, k, r.start);
+        gemm(kernels, (r.len(), n, m), dw, true, xt, View::rows(g, m));
+    });
 }
 
 /// dfdx's four ops: `relu?(x W + broadcast(b))`.
@@ -445,7 +540,7 @@ pub type SharedValues = (Arc<Vec<f32>>, Arc<Vec<f32>>);
 /// out of its tensor.
 enum Values {
     Shared(Arc<Vec<f32>>),
-    Copied(Copied),
+    Copied(Pooled),
 }
 
 impl Values {
@@ -455,7 +550,7 @@ impl Values {
                 assert_eq!(v.len(), t.shape().0 * t.shape().1, "values' size");
                 Values::Shared(v)
             }
-            None => Values::Copied(Copied::of(t)),
+            None => Values::Copied(Pooled::copy_of(t)),
         }
     }
 
@@ -497,50 +592,75 @@ where
     let x_grad = T::OWNS_TAPE && input_grad;
     let backward = param_grads || x_grad;
 
-    // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0).
+    // Y = act(X W + b), summed as dfdx does: the product, then + b, then max(., 0);
+    // by row blocks (see `parallel`), each block's product on its own thread.
     let (w_values, b_values) = values.unzip();
     let bias = Values::of(&b, b_values);
-    let (xv, wv) = (Copied::of(&x), Values::of(&w, w_values));
-    let mut y = product(
-        kernels,
-        (n, k, m),
-        View::rows(xv.data(), k),
-        View::rows(wv.data(), m),
+    let (xv, wv) = (Pooled::copy_of(&x), Values::of(&w, w_values));
+    let rows = ranges(
+        n,
+        if m >= MIN_SPLIT_COLS {
+            row_blocks(n, n * k * m)
+        } else {
+            1
+        },
     );
+    let mut y = vec![0.0f32; n * m];
+    // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
+    let mut open: Vec<bool> = vec![false; if relu && backward { n * m } else { 0 }];
+    {
+        let mut open_blocks =
+            (!open.is_empty()).then(|| split_rows(&mut open, m, &rows).into_iter());
+        let blocks: Vec<_> = rows
+            .iter()
+            .zip(split_rows(&mut y, m, &rows))
+            .map(|(r, y)| (r, y, open_blocks.as_mut().and_then(Iterator::next)))
+            .collect();
+        let (xd, wd, bd) = (xv.data(), wv.data(), bias.data());
+        run_blocks(blocks, |(r, y, open)| {
+            let x_rows = View::rows(&xd[r.start * k..r.end * k], k);
+            gemm(
+                kernels,
+                (r.len(), k, m),
+                y,
+                false,
+                x_rows,
+                View::rows(wd, m),
+            );
+            add_bias_act(y, bd, relu, (m, 0), open);
+        });
+    }
     // The backward pass reads X (for dW) and W (for dX): it keeps those copies.
     let xv = (backward && param_grads).then_some(xv);
     let wv = (backward && x_grad).then_some(wv);
-    // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
-    let mut open: Vec<bool> = vec![false; if relu && backward { n * m } else { 0 }];
-    let record = (!open.is_empty()).then_some(&mut open[..]);
-    add_bias_act(&mut y, bias.data(), relu, (m, 0), record);
     let y = x.device().tensor_from_vec(y, (n, m));
 
     let mut tape = x_tape.merge(w_tape).merge(b_tape);
     if backward {
         let y_key = y.clone();
         tape.add_backward_op(move |grads| {
-            with_grad_buf(n * m, |g| {
-                // G = 0 + dY where Y > 0 (dfdx's ReLU then sum backward, -0 made +0).
-                let dy = grads.get_or_alloc_mut(&y_key)?;
-                mask_grad(g, dy, relu.then_some(&open[..]));
-                if let Some(xv) = &xv {
-                    // db += sum over rows of G, row by row (dfdx's broadcast backward).
-                    let db = grads.get_or_alloc_mut(&b)?;
-                    add_row_sums(db, g);
-                    // dW (k x m) += X^T (k x n) G (n x m)
-                    let dw = grads.get_or_alloc_mut(&w)?;
-                    let (xt, gv) = (View::transposed(xv.data(), k), View::rows(g, m));
-                    gemm(kernels, (k, n, m), dw, true, xt, gv);
-                }
-                if let Some(wv) = &wv {
-                    // dX (n x k) += G (n x m) W^T (m x k)
-                    let dx = grads.get_or_alloc_mut(&x)?;
-                    let (gv, wt) = (View::rows(g, m), View::transposed(wv.data(), m));
-                    gemm(kernels, (n, m, k), dx, true, gv, wt);
-                }
-                Ok(())
-            })
+            let mut keys = vec![&y_key];
+            if xv.is_some() {
+                keys.extend([&b, &w]);
+            }
+            if wv.is_some() {
+                keys.push(&x);
+            }
+            let mut bufs = grad_bufs(grads, &keys)?.into_iter();
+            let dy = bufs.next().expect("dY");
+            let (db, dw) = match xv {
+                Some(_) => (bufs.next(), bufs.next()),
+                None => (None, None),
+            };
+            let dx = bufs.next();
+            // G, the masked output gradient.
+            let mut g = Pooled::scratch(n * m);
+            let g = g.data_mut();
+            input_grad_pass(kernels, (n, k, m), g, dy, &open, wv.as_ref().zip(dx));
+            if let (Some(xv), Some(db), Some(dw)) = (&xv, db, dw) {
+                param_grad_pass(kernels, (n, k, m), g, xv.data(), db, dw);
+            }
+            Ok(())
         });
     }
     y.put_tape(tape)

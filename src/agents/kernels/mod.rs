@@ -4,4 +4,5 @@
 
 pub mod ensemble;
 pub mod linear;
+pub(crate) mod parallel;
 pub(crate) mod simd;

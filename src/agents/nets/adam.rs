@@ -15,6 +15,9 @@
 //!
 //! Its state is plain `Vec<f32>`s so that checkpoints can store it exactly.
 
+use crate::agents::kernels::parallel::{
+    block_count, ranges, run_blocks, split_rows, MIN_ELEMENTWISE_CHUNK,
+};
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::shapes::HasShape;
@@ -83,8 +86,18 @@ impl Adam {
     pub fn step_slice(&mut self, j: usize, step: AdamStep, p: &mut [f32], g: &[f32]) {
         let (m, v) = (&mut self.m[j], &mut self.v[j]);
         assert!(p.len() == g.len() && m.len() == g.len() && v.len() == g.len());
-        // At the widest vector width the CPU has, with the same bits.
-        adam_elementwise(step, p, g, m, v);
+        // At the widest vector width the CPU has, in chunks on the pool's threads: each
+        // entry's update is its own, so neither changes a bit.
+        let chunks = ranges(g.len(), block_count(g.len(), MIN_ELEMENTWISE_CHUNK));
+        let (ps, ms, vs) = (
+            split_rows(p, 1, &chunks),
+            split_rows(m, 1, &chunks),
+            split_rows(v, 1, &chunks),
+        );
+        let units: Vec<_> = chunks.iter().zip(ps).zip(ms).zip(vs).collect();
+        run_blocks(units, |(((r, p), m), v)| {
+            adam_elementwise(step, p, &g[r.clone()], m, v)
+        });
     }
 
     /// One step on raw slices: `params[i] -= update(grads[i])`.

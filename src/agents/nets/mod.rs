@@ -20,7 +20,10 @@ pub mod adam;
 pub mod policy;
 
 use crate::agents::kernels::ensemble::{ensemble_mlp, LayerParams};
-use crate::agents::kernels::linear::{linear_with_values, SharedValues};
+use crate::agents::kernels::linear::{current_kernels, linear_with_values, Kernels, SharedValues};
+use crate::agents::kernels::parallel::{
+    block_count, ranges, run_blocks, split_rows, MIN_ELEMENTWISE_CHUNK,
+};
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::{fresh, mat, Mat, Traced};
 use dfdx::prelude::*;
@@ -126,7 +129,10 @@ impl Mlp {
         for (v, o) in values.iter_mut().zip(&source) {
             let v = Arc::make_mut(v);
             assert_eq!(v.len(), o.len());
-            polyak_slice(v, o, tau);
+            // In chunks on the pool's threads; each entry's average is its own.
+            let chunks = ranges(v.len(), block_count(v.len(), MIN_ELEMENTWISE_CHUNK));
+            let units: Vec<_> = chunks.iter().zip(split_rows(v, 1, &chunks)).collect();
+            run_blocks(units, |(r, v)| polyak_slice(v, &o[r.clone()], tau));
         }
         self.write_tensors();
     }
@@ -155,8 +161,13 @@ impl Mlp {
     }
 
     /// Forward with frozen parameters; `x` may carry a tape (gradients then flow to
-    /// `x`, not to the parameters).
+    /// `x`, not to the parameters). One [`ensemble_mlp`] op of one member, which keeps
+    /// the hidden activations and their gradients to itself; dfdx's own ops (one fused
+    /// layer each) under [`Kernels::Dfdx`], the reference.
     pub fn forward<T: Tape<f32, Cpu> + Merge<NoneTape>>(&self, x: Mat<T>) -> Mat<T> {
+        if current_kernels() != Kernels::Dfdx {
+            return ensemble(&[self], x, Mat::clone, true);
+        }
         let mut h = x;
         for (i, (w, b)) in self.layers.iter().enumerate() {
             let params = (w.clone(), b.clone());
@@ -184,6 +195,9 @@ impl Mlp {
     }
 
     fn traced(&self, x: Traced, input_grad: bool) -> Traced {
+        if current_kernels() != Kernels::Dfdx {
+            return ensemble(&[self], x, |p| p.trace(Gradients::leaky()), input_grad);
+        }
         let mut h = x;
         for (i, (w, b)) in self.layers.iter().enumerate() {
             h = linear_with_values(
@@ -239,8 +253,13 @@ impl Mlp {
 /// The networks `nets` (all of the same sizes) on one input `x` as one
 /// [`ensemble_mlp`] op, `param` giving each parameter its tape (a fresh leaky one to
 /// train, none when frozen). Returns the outputs side by side, `[f_1(x) | ... |
-/// f_M(x)]`; `x` itself gets no gradient.
-fn ensemble<T, R>(nets: &[&Mlp], x: Mat<T>, param: impl Fn(&Mat) -> Mat<R>) -> Mat<T>
+/// f_M(x)]`; `x` gets a gradient when it carries a tape and `input_grad` is set.
+fn ensemble<T, R>(
+    nets: &[&Mlp],
+    x: Mat<T>,
+    param: impl Fn(&Mat) -> Mat<R>,
+    input_grad: bool,
+) -> Mat<T>
 where
     T: Tape<f32, Cpu> + Merge<R>,
     R: Tape<f32, Cpu>,
@@ -263,20 +282,20 @@ where
                 .collect()
         })
         .collect();
-    ensemble_mlp(x, members, first.relu_last)
+    ensemble_mlp(x, members, first.relu_last, input_grad)
 }
 
 /// The frozen networks `nets` on one input: `[f_1(x) | ... | f_M(x)]`, `n x M` for
 /// networks of one output (the target critics' values at `(s', a')`).
 pub fn ensemble_forward(nets: &[&Mlp], x: Mat) -> Mat {
-    ensemble(nets, x, Mat::clone)
+    ensemble(nets, x, Mat::clone, false)
 }
 
 /// [`ensemble_forward`] with every network's parameters traced (the critics' step):
 /// `backward()` of anything computed from the output yields gradients for each
 /// network's [`Mlp::params`]; the input, a batch of state-action pairs, gets none.
 pub fn ensemble_forward_traced(nets: &[&Mlp], x: Traced) -> Traced {
-    ensemble(nets, x, |p| p.trace(Gradients::leaky()))
+    ensemble(nets, x, |p| p.trace(Gradients::leaky()), false)
 }
 
 elementwise_simd! {

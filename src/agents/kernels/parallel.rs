@@ -1,0 +1,213 @@
+//! Work inside one pass split across rayon's pool, without changing a single bit.
+//!
+//! A product `Y = A B` is split by the rows of `Y` (the rows of `A`), and a weight
+//! gradient `dW = X^T G` by the rows of `dW` (the columns of `X`): either way every
+//! element is still summed over the whole reduction dimension, in the order `gemm`
+//! picks from that dimension's length alone, so a block's elements are the whole
+//! product's bits (tested below at the engine's shapes for 1 to 16 blocks). Element-wise
+//! passes (Adam, Polyak, masks, biases) have no order to keep. So the split may follow
+//! the thread count, and one thread runs each pass exactly as a single call: a run's
+//! bits do not depend on how many threads computed it.
+//!
+//! Inside a block, products run on the block's own thread ([`super::linear::on_one_thread`]),
+//! so that the pool's threads are never asked twice.
+
+use super::linear::{current_kernels, on_one_thread, product_threads, with_kernels};
+use rayon::prelude::*;
+use std::ops::Range;
+
+/// Fewest elements an element-wise pass hands to one thread: below it, waking a second
+/// thread costs more than the pass.
+pub(crate) const MIN_ELEMENTWISE_CHUNK: usize = 1 << 15;
+
+/// Fewest rows of a product given to one block: a block of fewer rows than gemm's
+/// register tile would leave most of it idle (and gemm sums blocks of one or two rows
+/// in another order).
+pub(crate) const MIN_BLOCK_ROWS: usize = 8;
+
+/// Fewest columns of a product whose rows may be split: with fewer, gemm takes a
+/// matrix-vector path whose order of summation depends on the number of rows.
+pub(crate) const MIN_SPLIT_COLS: usize = 2;
+
+/// Fewest multiply-adds worth a block of their own (a few microseconds): below it,
+/// waking a second thread costs more than it saves.
+pub(crate) const MIN_BLOCK_WORK: usize = 1 << 19;
+
+/// How many blocks an element-wise pass over `len` elements is split into here: one
+/// per thread of the pool (one inside [`on_one_thread`]), and none under `min_len`.
+pub(crate) fn block_count(len: usize, min_len: usize) -> usize {
+    product_threads().min(len / min_len.max(1)).max(1)
+}
+
+/// How many row blocks a pass over `rows` rows of `work` multiply-adds in all is split
+/// into here: one per thread of the pool (one inside [`on_one_thread`]), none under
+/// [`MIN_BLOCK_ROWS`] rows or [`MIN_BLOCK_WORK`] multiply-adds.
+pub(crate) fn row_blocks(rows: usize, work: usize) -> usize {
+    product_threads()
+        .min(rows / MIN_BLOCK_ROWS)
+        .min(work / MIN_BLOCK_WORK)
+        .max(1)
+}
+
+/// `0..len` cut into `parts` contiguous ranges whose lengths differ by at most one,
+/// the longer ones first.
+pub(crate) fn ranges(len: usize, parts: usize) -> Vec<Range<usize>> {
+    let parts = parts.max(1);
+    let (base, extra) = (len / parts, len % parts);
+    let mut start = 0;
+    (0..parts)
+        .map(|p| {
+            let end = start + base + usize::from(p < extra);
+            let r = start..end;
+            start = end;
+            r
+        })
+        .collect()
+}
+
+/// `data` (row-major, `cols` columns) cut into the row ranges `rows`, each as its own
+/// mutable slice.
+pub(crate) fn split_rows<'a, T>(
+    mut data: &'a mut [T],
+    cols: usize,
+    rows: &[Range<usize>],
+) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(rows.len());
+    for r in rows {
+        let (block, rest) = std::mem::take(&mut data).split_at_mut(r.len() * cols);
+        out.push(block);
+        data = rest;
+    }
+    out
+}
+
+/// Runs `f` on every item, on the pool's threads when there is more than one item
+/// (each item's products then on its own thread), else here.
+pub(crate) fn run_blocks<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
+    if items.len() <= 1 {
+        items.into_iter().for_each(f);
+    } else {
+        items
+            .into_par_iter()
+            .with_max_len(1)
+            .for_each(|item| on_one_thread(|| f(item)));
+    }
+}
+
+/// Runs `f` on one of the pool's threads (here, if this is one, or if the passes run
+/// on one thread), with this thread's choice of kernels: each pass's blocks then start
+/// on a thread of the pool, which works through its own block at once, instead of on
+/// a thread that waits for two others to wake.
+pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if product_threads() == 1 || rayon::current_thread_index().is_some() {
+        return f();
+    }
+    let kernels = current_kernels();
+    rayon::scope(|_| with_kernels(kernels, f))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agents::kernels::linear::{gemm, Kernels, View};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn ranges_cover_the_length_in_order_and_differ_by_at_most_one() {
+        for (len, parts) in [(256, 2), (256, 3), (7, 3), (5, 8), (0, 2), (1, 1)] {
+            let r = ranges(len, parts);
+            assert_eq!(r.len(), parts);
+            assert_eq!(r.first().unwrap().start, 0);
+            assert_eq!(r.last().unwrap().end, len);
+            assert!(r.windows(2).all(|w| w[0].end == w[1].start));
+            let (lo, hi) = (
+                r.iter().map(|r| r.len()).min().unwrap(),
+                r.iter().map(|r| r.len()).max().unwrap(),
+            );
+            assert!(hi - lo <= 1, "{len} in {parts}: {r:?}");
+        }
+    }
+
+    /// The products of the paper's networks on Hopper-v5 and Humanoid-v5 (batch 256,
+    /// hidden 512 or 256, inputs of 14, 11, 365 and 348 columns, outputs of 1, 3, 6 and
+    /// 34), as `(m, k, n)`, with odd sizes besides. With `a_transposed`, `A` is the
+    /// transpose of a row-major `k x m` matrix (a weight gradient's `X^T`), and the
+    /// blocks are its columns.
+    const SHAPES: [(usize, usize, usize); 19] = [
+        (512, 256, 1),
+        (256, 256, 2),
+        (256, 14, 1536),
+        (256, 512, 512),
+        (256, 512, 1),
+        (256, 256, 1),
+        (256, 1, 512),
+        (256, 512, 14),
+        (256, 11, 256),
+        (256, 256, 6),
+        (256, 256, 34),
+        (14, 256, 512),
+        (512, 256, 512),
+        (512, 256, 6),
+        (512, 256, 3),
+        (365, 256, 256),
+        (256, 256, 256),
+        (37, 300, 23),
+        (16, 300, 23),
+    ];
+
+    /// Whatever the row blocks (of at least [`MIN_BLOCK_ROWS`] rows), a product's bits
+    /// are the whole product's, on both kernels, with and without accumulation, `A`
+    /// row-major or transposed, when `B` has at least [`MIN_SPLIT_COLS`] columns. This
+    /// is what lets the split follow the thread count.
+    #[test]
+    fn a_product_split_by_rows_has_the_whole_products_bits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut failures = Vec::new();
+        for kernels in [Kernels::Fast, Kernels::Gemm015] {
+            for (m, k, n) in SHAPES {
+                let mut draw =
+                    |len| -> Vec<f32> { (0..len).map(|_| rng.gen_range(-1.0f32..1.0)).collect() };
+                let (a, b, c0) = (draw(m * k), draw(k * n), draw(m * n));
+                let bv = View::rows(&b, n);
+                for (accumulate, a_transposed) in [(false, false), (true, false), (true, true)] {
+                    let a_rows = |r: &Range<usize>| match a_transposed {
+                        false => View::rows(&a[r.start * k..r.end * k], k),
+                        true => View::block_transposed(&a, m, r.start),
+                    };
+                    let mut whole = c0.clone();
+                    on_one_thread(|| {
+                        gemm(
+                            kernels,
+                            (m, k, n),
+                            &mut whole,
+                            accumulate,
+                            a_rows(&(0..m)),
+                            bv,
+                        )
+                    });
+                    for parts in 1..=16.min(m / MIN_BLOCK_ROWS).max(1) {
+                        let rows = ranges(m, parts);
+                        let mut split = c0.clone();
+                        for (r, dst) in rows.iter().zip(split_rows(&mut split, n, &rows)) {
+                            let a = a_rows(r);
+                            on_one_thread(|| {
+                                gemm(kernels, (r.len(), k, n), dst, accumulate, a, bv)
+                            });
+                        }
+                        let same = whole
+                            .iter()
+                            .zip(&split)
+                            .all(|(x, y)| x.to_bits() == y.to_bits());
+                        if !same && n >= MIN_SPLIT_COLS {
+                            failures.push(format!(
+                                "{kernels:?} {m}x{k}x{n} (A transposed: {a_transposed}, accumulate: {accumulate}) in {parts}"
+                            ));
+                        }
+                    }
+                }
+            }
+        }
+        assert!(failures.is_empty(), "{failures:#?}");
+    }
+}
