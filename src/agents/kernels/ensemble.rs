@@ -39,8 +39,8 @@
 //! state-action pairs needs none.
 
 use super::linear::{
-    add_bias_act, add_row_sums, current_kernels, gemm, gemm_block, grad_bufs, masked_grad, Kernels,
-    Pooled, View,
+    add_bias_act, add_row_sums, current_kernels, dense, gemm, gemm_block, grad_bufs, masked_grad,
+    Kernels, Pooled, View,
 };
 use super::parallel::{ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS};
 use crate::agents::tensor::Mat;
@@ -193,28 +193,17 @@ where
         run_blocks(blocks, |(r, y, h0, mut hidden)| {
             // H_0 = act(X [W_0,1 | ... | W_0,M] + [b_0,1 | ... | b_0,M]), one product
             // (into Y itself for networks of one layer).
-            let x_rows = View::rows(&xd[r.start * d0..r.end * d0], d0);
+            let first = (
+                View::rows(&xd[r.start * d0..r.end * d0], d0),
+                View::rows(wside, w0),
+                &b0[..],
+            );
+            let shape = (r.len(), d0, w0);
             let Some(h0) = h0 else {
-                gemm(
-                    kernels,
-                    (r.len(), d0, w0),
-                    y,
-                    false,
-                    x_rows,
-                    View::rows(wside, w0),
-                );
-                add_bias_act(y, &b0, relu_after(0), (w0, 0), None);
+                dense(kernels, shape, y, first, relu_after(0), None);
                 return;
             };
-            gemm(
-                kernels,
-                (r.len(), d0, w0),
-                h0,
-                false,
-                x_rows,
-                View::rows(wside, w0),
-            );
-            add_bias_act(h0, &b0, relu_after(0), (w0, 0), None);
+            dense(kernels, shape, h0, first, relu_after(0), None);
             // Member by member: H_l,i = act(H_l-1,i W_l,i + b_l,i), the last layer's
             // output into its block of Y.
             for i in 0..count {
@@ -228,9 +217,15 @@ where
                     };
                     let b = View::rows(&wv[i][l], m);
                     if l + 1 < depth {
-                        let h = &mut *rest[0];
-                        gemm(kernels, (r.len(), k, m), h, false, a, b);
-                        add_bias_act(h, &bv[i][l], relu_after(l), (m, 0), None);
+                        let layer = (a, b, &bv[i][l][..]);
+                        dense(
+                            kernels,
+                            (r.len(), k, m),
+                            rest[0],
+                            layer,
+                            relu_after(l),
+                            None,
+                        );
                     } else if !last_whole {
                         gemm_block(kernels, (r.len(), k, m), (y, width, i * m), false, a, b);
                         add_bias_act(y, &bv[i][l], relu_after(l), (width, i * m), None);
@@ -248,9 +243,8 @@ where
                 1 => View::block(h0.data(), w0, i * k),
                 _ => View::rows(hidden[i][l - 2].data(), k),
             };
-            let b = View::rows(&wv[i][l], out);
-            gemm(kernels, (n, k, out), column, false, a, b);
-            add_bias_act(column, &bv[i][l], relu_after(l), (out, 0), None);
+            let layer = (a, View::rows(&wv[i][l], out), &bv[i][l][..]);
+            dense(kernels, (n, k, out), column, layer, relu_after(l), None);
         });
         for (i, column) in columns.iter().enumerate() {
             for (row, c) in y.chunks_exact_mut(width).zip(column.chunks_exact(out)) {

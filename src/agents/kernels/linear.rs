@@ -435,6 +435,20 @@ elementwise_simd! {
     }
 }
 
+/// `Y (n x m) = act(X W + b)` for `X: n x k` into `y`, the sum and `max(., 0)` in dfdx's
+/// order; where `open` is given, it records `Y > 0`.
+pub(super) fn dense(
+    kernels: Kernels,
+    (n, k, m): (usize, usize, usize),
+    y: &mut [f32],
+    (x, w, bias): (View, View, &[f32]),
+    relu: bool,
+    open: Option<&mut [bool]>,
+) {
+    gemm(kernels, (n, k, m), y, false, x, w);
+    add_bias_act(y, bias, relu, (m, 0), open);
+}
+
 /// The backward pass's first half, by row blocks: `G = 0 + dY` where the ReLU was open
 /// (dfdx's ReLU then sum backward, `-0` made `+0`; all of `dY` without a ReLU, when
 /// `open` is empty), then, given `W`'s values, `dX (n x k) += G (n x m) W^T (m x k)`.
@@ -619,15 +633,14 @@ where
         let (xd, wd, bd) = (xv.data(), wv.data(), bias.data());
         run_blocks(blocks, |(r, y, open)| {
             let x_rows = View::rows(&xd[r.start * k..r.end * k], k);
-            gemm(
+            dense(
                 kernels,
                 (r.len(), k, m),
                 y,
-                false,
-                x_rows,
-                View::rows(wd, m),
+                (x_rows, View::rows(wd, m), bd),
+                relu,
+                open,
             );
-            add_bias_act(y, bd, relu, (m, 0), open);
         });
     }
     // The backward pass reads X (for dW) and W (for dX): it keeps those copies.
