@@ -1,6 +1,7 @@
 //! Compute kernels under the networks: the fused dense layer as one dfdx tape op
-//! ([`linear`]), the critic ensemble as one ([`ensemble`]), and the
-//! element-wise passes they and Adam share at the CPU's vector width (`simd`).
+//! ([`linear`]), the critic ensemble as one ([`ensemble`]), the element-wise passes
+//! they and Adam share at the CPU's vector width (`simd`), and the split of each pass
+//! across rayon's pool that leaves every bit as on one thread (`parallel`).
 
 pub mod ensemble;
 pub mod linear;
