@@ -18,7 +18,7 @@ use std::ops::Range;
 
 /// Fewest elements an element-wise pass hands to one thread: below it, waking a second
 /// thread costs more than the pass.
-pub(crate) const MIN_ELEMENTWISE_CHUNK: usize = 1 << 15;
+const MIN_ELEMENTWISE_CHUNK: usize = 1 << 15;
 
 /// Fewest rows of a product given to one block: a block of fewer rows than gemm's
 /// register tile would leave most of it idle (and gemm sums blocks of one or two rows
@@ -33,10 +33,14 @@ pub(crate) const MIN_SPLIT_COLS: usize = 2;
 /// waking a second thread costs more than it saves.
 pub(crate) const MIN_BLOCK_WORK: usize = 1 << 19;
 
-/// How many blocks an element-wise pass over `len` elements is split into here: one
-/// per thread of the pool (one inside [`on_one_thread`]), and none under `min_len`.
-pub(crate) fn block_count(len: usize, min_len: usize) -> usize {
-    product_threads().min(len / min_len.max(1)).max(1)
+/// The chunks an element-wise pass over `len` elements is split into here: one per
+/// thread of the pool (one inside [`on_one_thread`]), none under
+/// [`MIN_ELEMENTWISE_CHUNK`] elements.
+pub(crate) fn elementwise_chunks(len: usize) -> Vec<Range<usize>> {
+    ranges(
+        len,
+        product_threads().min(len / MIN_ELEMENTWISE_CHUNK).max(1),
+    )
 }
 
 /// How many row blocks a pass over `rows` rows of `work` multiply-adds in all is split

@@ -15,9 +15,7 @@
 //!
 //! Its state is plain `Vec<f32>`s so that checkpoints can store it exactly.
 
-use crate::agents::kernels::parallel::{
-    block_count, ranges, run_blocks, split_rows, MIN_ELEMENTWISE_CHUNK,
-};
+use crate::agents::kernels::parallel::{elementwise_chunks, run_blocks, split_rows};
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::shapes::HasShape;
@@ -88,7 +86,7 @@ impl Adam {
         assert!(p.len() == g.len() && m.len() == g.len() && v.len() == g.len());
         // At the widest vector width the CPU has, in chunks on the pool's threads: each
         // entry's update is its own, so neither changes a bit.
-        let chunks = ranges(g.len(), block_count(g.len(), MIN_ELEMENTWISE_CHUNK));
+        let chunks = elementwise_chunks(g.len());
         let (ps, ms, vs) = (
             split_rows(p, 1, &chunks),
             split_rows(m, 1, &chunks),

@@ -21,9 +21,7 @@ pub mod policy;
 
 use crate::agents::kernels::ensemble::{ensemble_mlp, LayerParams};
 use crate::agents::kernels::linear::{current_kernels, linear_with_values, Kernels, SharedValues};
-use crate::agents::kernels::parallel::{
-    block_count, ranges, run_blocks, split_rows, MIN_ELEMENTWISE_CHUNK,
-};
+use crate::agents::kernels::parallel::{elementwise_chunks, run_blocks, split_rows};
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::{fresh, mat, Mat, Traced};
 use dfdx::prelude::*;
@@ -130,7 +128,7 @@ impl Mlp {
             let v = Arc::make_mut(v);
             assert_eq!(v.len(), o.len());
             // In chunks on the pool's threads; each entry's average is its own.
-            let chunks = ranges(v.len(), block_count(v.len(), MIN_ELEMENTWISE_CHUNK));
+            let chunks = elementwise_chunks(v.len());
             let units: Vec<_> = chunks.iter().zip(split_rows(v, 1, &chunks)).collect();
             run_blocks(units, |(r, v)| polyak_slice(v, &o[r.clone()], tau));
         }
