@@ -4,6 +4,7 @@
 //! (its tests one at a time, so no other test's allocations mix into a peak); and
 //! the engine's memory estimate, which runs are refused by, against the peak it covers.
 
+use opac::agents::kernels::linear::release_buffers;
 use opac::agents::replay::ReplayBuffer;
 use opac::agents::run::checkpoint;
 use opac::agents::Engine;
@@ -133,6 +134,9 @@ fn the_engines_memory_estimate_covers_its_peak() {
         spec.hidden = vec![128, 128];
         let batch = replay.sample(spec.batch_size, &mut rng);
         let estimate = Engine::memory_estimate(&spec, OBS, ACT) as i64;
+        // The kernels' buffers, kept across engines, would otherwise carry the last
+        // algorithm's scratch space over into this one's.
+        release_buffers();
         let before = reset_peak();
         let mut e = Engine::new(spec, OBS, &low, &high, SEED).unwrap();
         for _ in 0..4 {

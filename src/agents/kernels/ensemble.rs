@@ -38,9 +38,10 @@
 //! network's pass through frozen parameters, the actor's through a critic); a batch of
 //! state-action pairs needs none.
 
+use super::context::current_kernels;
 use super::linear::{
-    add_bias_act, add_row_sums, current_kernels, dense, gemm, gemm_block, grad_bufs, masked_grad,
-    Kernels, Pooled, View,
+    add_bias_act, add_row_sums, dense, gemm, gemm_block, grad_bufs, masked_grad, Kernels, Pooled,
+    View,
 };
 use super::parallel::{ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS};
 use crate::agents::tensor::Mat;

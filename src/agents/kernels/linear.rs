@@ -30,76 +30,15 @@
 //! order of every sum, so bit-identical to dfdx; its tests rest on that) or
 //! [`Kernels::Dfdx`] (dfdx's four ops themselves: the reference step).
 
+use crate::agents::kernels::context::{current_kernels, product_threads};
+pub use crate::agents::kernels::context::{on_one_thread, with_kernels, Kernels};
 use crate::agents::kernels::parallel::{
     ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS,
 };
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
-use std::cell::Cell;
 use std::sync::{Arc, Mutex};
-use std::thread::LocalKey;
-
-/// What computes a dense layer (see the module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kernels {
-    /// The fused op, products by `gemm` 0.19 (AVX-512 where the CPU has it).
-    Fast,
-    /// The fused op, products by `gemm` 0.15 exactly as dfdx calls it.
-    Gemm015,
-    /// dfdx's own `matmul`, broadcast sum and `relu`.
-    Dfdx,
-}
-
-thread_local! {
-    static KERNELS: Cell<Kernels> = const { Cell::new(Kernels::Fast) };
-    /// Threads of the products on this thread, when [`on_one_thread`] says so.
-    static ONE_THREAD: Cell<bool> = const { Cell::new(false) };
-}
-
-/// The kernels in force on this thread (see [`with_kernels`]).
-pub(crate) fn current_kernels() -> Kernels {
-    KERNELS.with(Cell::get)
-}
-
-/// Runs `f` with this thread's `cell` set to `value`, and puts the old value back after
-/// it, also when `f` panics.
-fn with_cell_set<T: Copy + 'static, R>(
-    cell: &'static LocalKey<Cell<T>>,
-    value: T,
-    f: impl FnOnce() -> R,
-) -> R {
-    struct Restore<T: Copy + 'static>(&'static LocalKey<Cell<T>>, T);
-    impl<T: Copy + 'static> Drop for Restore<T> {
-        fn drop(&mut self) {
-            self.0.with(|c| c.set(self.1));
-        }
-    }
-    let _restore = Restore(cell, cell.with(|c| c.replace(value)));
-    f()
-}
-
-/// Runs `f` with dense layers computed by `kernels` on this thread.
-pub fn with_kernels<R>(kernels: Kernels, f: impl FnOnce() -> R) -> R {
-    with_cell_set(&KERNELS, kernels, f)
-}
-
-/// Runs `f` with the products of the fused layers ([`Kernels::Fast`] and
-/// [`Kernels::Gemm015`]) on this thread computed on this thread alone, whatever rayon's
-/// pool holds: the one-thread side of `opac bench`'s speed-up, timed in the same
-/// process as the pool's side.
-pub fn on_one_thread<R>(f: impl FnOnce() -> R) -> R {
-    with_cell_set(&ONE_THREAD, true, f)
-}
-
-/// The threads a product may use here: rayon's pool's, or 1 inside [`on_one_thread`].
-pub(super) fn product_threads() -> usize {
-    if ONE_THREAD.with(Cell::get) {
-        1
-    } else {
-        rayon::current_num_threads()
-    }
-}
 
 /// An operand of [`gemm()`]: a row-major matrix or a transposed view of one, as element
 /// strides.
@@ -245,6 +184,14 @@ static POOL: Mutex<Vec<Vec<f32>>> = Mutex::new(Vec::new());
 /// [`POOL`], whatever a thread that panicked holding it left there (buffers only).
 fn pool() -> std::sync::MutexGuard<'static, Vec<Vec<f32>>> {
     POOL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Frees the buffers that the kernels keep from one step to the next for their copies
+/// and scratch space (at most 64, shared by every engine of the process), for a process
+/// done with its engines or a measurement of one engine from a fresh start; the next
+/// step allocates them again.
+pub fn release_buffers() {
+    drop(std::mem::take(&mut *pool()));
 }
 
 /// A buffer taken from [`POOL`] and given back when dropped, so that copies and scratch

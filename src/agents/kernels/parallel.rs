@@ -9,10 +9,10 @@
 //! the thread count, and one thread runs each pass exactly as a single call: a run's
 //! bits do not depend on how many threads computed it.
 //!
-//! Inside a block, products run on the block's own thread ([`super::linear::on_one_thread`]),
+//! Inside a block, products run on the block's own thread ([`super::context::on_one_thread`]),
 //! so that the pool's threads are never asked twice.
 
-use super::linear::{current_kernels, on_one_thread, product_threads, with_kernels};
+use super::context::{current_kernels, on_one_thread, product_threads, with_kernels};
 use rayon::prelude::*;
 use std::ops::Range;
 

@@ -19,8 +19,9 @@
 pub mod adam;
 pub mod policy;
 
+use crate::agents::kernels::context::current_kernels;
 use crate::agents::kernels::ensemble::{ensemble_mlp, LayerParams};
-use crate::agents::kernels::linear::{current_kernels, linear_with_values, Kernels, SharedValues};
+use crate::agents::kernels::linear::{linear_with_values, Kernels, SharedValues};
 use crate::agents::kernels::parallel::{elementwise_chunks, run_blocks, split_rows};
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::{fresh, mat, Mat, Traced};
