@@ -8,7 +8,7 @@
 //! side by side, `[f_1(X) | ... | f_M(X)]` (`n x M`, for networks of one output): the
 //! table of values the target rules read row by row.
 //!
-//! On several threads (see [`super::parallel`]) the forward pass runs by blocks of rows,
+//! On several threads (the `parallel` module) the forward pass runs by blocks of rows,
 //! each block through every layer of every member with no wait between layers (a last
 //! layer of one output, a matrix-vector product, runs whole after them); the backward
 //! pass runs its gradient chains (and the input's gradient) by the same row blocks,

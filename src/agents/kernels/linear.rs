@@ -20,8 +20,8 @@
 //! keeps what it needs of them. The element-wise passes (bias and ReLU, the mask, the
 //! bias gradient) run at the widest vector width the CPU has.
 //!
-//! Each pass is split across rayon's pool without changing a bit (see
-//! [`super::parallel`]): the forward pass and the backward pass's first half (the mask,
+//! Each pass is split across rayon's pool without changing a bit (the
+//! `parallel` module): the forward pass and the backward pass's first half (the mask,
 //! `dX`) by blocks of rows, its second half (`db`, `dW`) by blocks of `dW`'s rows and
 //! `db`'s columns, so that every sum over the batch is still one product's.
 //!
