@@ -26,11 +26,6 @@ const WARMUP: usize = 20;
 /// Updates between the two readings (an even number, so the delayed actor ran as often
 /// before each reading's step).
 const MEASURED: usize = 200;
-/// Width from which the passes split into row blocks on the pool's threads.
-const SPLIT_WIDTH: usize = 128;
-/// Bytes a step would have to keep, on average, to be told from the pooled buffers'
-/// occasional rises where the passes split: one 64-float buffer.
-const SPLIT_LEAK_BYTES: usize = 256;
 
 #[test]
 fn live_heap_does_not_grow_over_training_steps() {
@@ -42,7 +37,7 @@ fn live_heap_does_not_grow_over_training_steps() {
     let cases = Algo::ALL
         .iter()
         .map(|&algo| (algo, 64))
-        .chain([(Algo::Opac, SPLIT_WIDTH)]);
+        .chain([(Algo::Opac, 128)]);
     for (algo, width) in cases {
         let mut spec = Spec::preset(algo);
         spec.hidden = vec![width, width];
@@ -70,24 +65,12 @@ fn live_heap_does_not_grow_over_training_steps() {
             step(&mut engine);
         }
         let grown = live_bytes() - live_before;
-        // Where the passes split, the two threads' interleaving decides how many pooled
-        // buffers are in use at once, so the pool's high-water mark may still rise by a
-        // buffer now and then after warm-up (one of 16 KB at 128 wide, in most windows
-        // of 200 updates with another process on the cores), within its bound of 64
-        // buffers. A leak grows every step instead: below SPLIT_LEAK_BYTES a step is too
-        // little to tell from those rises.
-        let allowed = if width >= SPLIT_WIDTH {
-            (MEASURED * SPLIT_LEAK_BYTES) as i64
-        } else {
-            0
-        };
         let per_update = (allocations() - count_before) as f64 / MEASURED as f64;
         println!("{algo} ({width} wide): {per_update:.1} allocations per update, live heap grew {grown} B");
         assert!(per_update > 0.0, "the counting allocator is not counting");
         assert!(
-            grown <= allowed,
-            "{algo} ({width} wide): live heap grew by {grown} bytes over {MEASURED} updates \
-             (allowed {allowed})"
+            grown <= 0,
+            "{algo} ({width} wide): live heap grew by {grown} bytes over {MEASURED} updates"
         );
     }
 }

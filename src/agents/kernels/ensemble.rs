@@ -544,6 +544,11 @@ impl BackwardPass<'_> {
                     })
                     .collect();
             let mut dx_blocks = dx.map(|dx| split_rows(dx, self.sizes[0], rows).into_iter());
+            // Every block's scratch is taken here, before the blocks run, so that the
+            // pool lends the same buffers however the threads interleave.
+            let widest = self.sizes[1..depth].iter().copied().max().unwrap_or(0);
+            let mut d_all = Pooled::scratch(n * widest);
+            let mut d_blocks = split_rows(d_all.data_mut(), widest, rows).into_iter();
             let units: Vec<_> = rows
                 .iter()
                 .map(|r| {
@@ -556,23 +561,15 @@ impl BackwardPass<'_> {
                                 .collect()
                         })
                         .collect();
-                    (r, gs, dx_blocks.as_mut().and_then(Iterator::next))
+                    let d_buf = d_blocks.next().expect("a block");
+                    (r, gs, dx_blocks.as_mut().and_then(Iterator::next), d_buf)
                 })
                 .collect();
-            let widest = self.sizes[1..depth].iter().copied().max().unwrap_or(0);
-            run_blocks(units, |(r, mut gs, mut dx)| {
-                let mut d_buf = Pooled::scratch(r.len() * widest);
+            run_blocks(units, |(r, mut gs, mut dx, d_buf)| {
                 let dy = &dy[r.start * width..r.end * width];
                 for (i, gs) in gs.iter_mut().enumerate() {
                     let at = (i, r);
-                    self.member_chain(
-                        at,
-                        dy,
-                        gs,
-                        d_buf.data_mut(),
-                        dx.as_deref_mut(),
-                        &mut |_, _| {},
-                    );
+                    self.member_chain(at, dy, gs, d_buf, dx.as_deref_mut(), &mut |_, _| {});
                 }
             });
         }
