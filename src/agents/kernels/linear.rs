@@ -203,7 +203,9 @@ pub(super) struct Pooled {
 
 impl Pooled {
     /// `len` elements whose values are whatever the buffer held last: for a destination
-    /// that is written whole before it is read.
+    /// that is written whole before it is read. Taken outside the blocks of a parallel
+    /// pass (and split among them), so that what the pool holds does not depend on how
+    /// the threads interleave.
     pub(super) fn scratch(len: usize) -> Pooled {
         // The smallest buffer that is long enough, else the longest (grown): each step
         // asks for the same lengths, so after one step nothing grows any more.
