@@ -40,10 +40,10 @@
 
 use super::context::current_kernels;
 use super::linear::{
-    add_bias_act, add_row_sums, dense, gemm, gemm_block, grad_bufs, masked_grad, Kernels, Pooled,
-    View,
+    add_bias_act, add_param_grads, dense, gemm, gemm_block, grad_bufs, masked_grad,
+    param_grad_blocks, Kernels, Pooled, View,
 };
-use super::parallel::{ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS};
+use super::parallel::{ranges, row_ranges, run_blocks, split_rows, MIN_SPLIT_COLS};
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
 use std::ops::Range;
@@ -151,7 +151,7 @@ where
     // runs whole, member by member, after the blocks (on one block, in its chain).
     let hidden_split = w0 >= MIN_SPLIT_COLS && (2..depth).all(|j| sizes[j] >= MIN_SPLIT_COLS);
     let work = n * (d0 * w0 + count * (1..depth).map(|l| sizes[l] * sizes[l + 1]).sum::<usize>());
-    let rows = ranges(n, if hidden_split { row_blocks(n, work) } else { 1 });
+    let rows = row_ranges(n, work, hidden_split);
     let last_whole = rows.len() > 1 && depth >= 2 && out < MIN_SPLIT_COLS;
     let mut y = vec![0.0f32; n * width];
     // H_0 (all members), and hidden[i][l - 1] = H_l,i for l = 1..L-2: the backward
@@ -334,7 +334,7 @@ impl BackwardPass<'_> {
             (1..depth).all(|l| s[l] >= MIN_SPLIT_COLS) && (!x_grad || s[0] >= MIN_SPLIT_COLS);
         let chain: usize = (1..depth).map(|l| s[l] * s[l + 1]).sum();
         let work = self.n * self.count() * (chain + if x_grad { s[0] * s[1] } else { 0 });
-        ranges(self.n, if splits { row_blocks(self.n, work) } else { 1 })
+        row_ranges(self.n, work, splits)
     }
 
     /// Rows `r` of `H_l-1,i`, the input of member `i`'s layer `l >= 1`, as `(data, row
@@ -394,14 +394,16 @@ impl BackwardPass<'_> {
             );
             done(l - 1, below[l - 1]);
         }
-        // dX += G_0,i W_0,i^T
         if let Some(dx) = dx {
-            let (gv, wt) = (
-                View::rows(gs[0], s[1]),
-                View::transposed(&self.wv[i][0], s[1]),
-            );
-            gemm(kernels, (r.len(), s[1], s[0]), dx, true, gv, wt);
+            self.add_input_grad(i, gs[0], dx);
         }
+    }
+
+    /// `dX += G_0,i W_0,i^T` on the rows of `g0` (`G_0,i`) and `dx` (those of `dX`).
+    fn add_input_grad(&self, i: usize, g0: &[f32], dx: &mut [f32]) {
+        let (d0, d1) = (self.sizes[0], self.sizes[1]);
+        let (gv, wt) = (View::rows(g0, d1), View::transposed(&self.wv[i][0], d1));
+        gemm(self.kernels, (g0.len() / d1, d1, d0), dx, true, gv, wt);
     }
 
     /// `db_l,i[c..] += sum over rows of G_l,i` and `dW_l,i[r] += H_l-1,i^T[r] G_l,i`
@@ -414,17 +416,9 @@ impl BackwardPass<'_> {
         db: &mut [f32],
         dw: &mut [f32],
     ) {
-        let m = self.sizes[l + 1];
-        add_row_sums(db, g, m, c);
-        let at = self.input_transposed(i, l, r.start);
-        gemm(
-            self.kernels,
-            (r.len(), self.n, m),
-            dw,
-            true,
-            at,
-            View::rows(g, m),
-        );
+        let (n, m) = (self.n, self.sizes[l + 1]);
+        let xt = self.input_transposed(i, l, r.start);
+        add_param_grads(self.kernels, (n, m), g, (xt, r.len()), (db, c), dw);
     }
 
     /// The whole backward pass on this thread, member by member as on one core: each
@@ -454,24 +448,14 @@ impl BackwardPass<'_> {
                 let Some((weights, biases)) = params else {
                     return;
                 };
-                // db_l,i += sum over rows of G_l,i, dW_l,i += H_l-1,i^T G_l,i
-                let result = (|| -> Result<(), CpuError> {
-                    let m = self.sizes[l + 1];
-                    add_row_sums(grads.get_or_alloc_mut(&biases[i][l])?, g, m, 0);
-                    let at = self.input_transposed(i, l, 0);
-                    let dw = grads.get_or_alloc_mut(&weights[i][l])?;
-                    gemm(
-                        self.kernels,
-                        (self.sizes[l], n, m),
-                        dw,
-                        true,
-                        at,
-                        View::rows(g, m),
-                    );
-                    Ok(())
-                })();
-                if let Err(e) = result {
-                    failed.get_or_insert(e);
+                match grad_bufs(grads, &[&biases[i][l], &weights[i][l]]) {
+                    Ok(mut bufs) => {
+                        let (dw, db) = (bufs.pop().expect("dW"), bufs.pop().expect("db"));
+                        self.param_grads((i, l), g, (0..self.sizes[l], 0), db, dw);
+                    }
+                    Err(e) => {
+                        failed.get_or_insert(e);
+                    }
                 }
             };
             self.member_chain(
@@ -486,19 +470,7 @@ impl BackwardPass<'_> {
                 return Err(e);
             }
             if let Some(x) = input {
-                let (gv, wt) = (
-                    View::rows(gs[0], self.sizes[1]),
-                    View::transposed(&self.wv[i][0], self.sizes[1]),
-                );
-                let dx = grads.get_or_alloc_mut(x)?;
-                gemm(
-                    self.kernels,
-                    (n, self.sizes[1], self.sizes[0]),
-                    dx,
-                    true,
-                    gv,
-                    wt,
-                );
+                self.add_input_grad(i, gs[0], grads.get_or_alloc_mut(x)?);
             }
         }
         Ok(())
@@ -582,19 +554,11 @@ impl BackwardPass<'_> {
             let mut g_layers =
                 split_layers_ref(&g_all[i * g_len..(i + 1) * g_len], n, &self.sizes[1..]);
             for l in 0..depth {
-                let (k, m) = (self.sizes[l], self.sizes[l + 1]);
+                let shape = (n, self.sizes[l], self.sizes[l + 1]);
                 let (db, dw) = (bufs.next().expect("db"), bufs.next().expect("dW"));
-                let parts = if m >= MIN_SPLIT_COLS {
-                    row_blocks(k, k * n * m)
-                } else {
-                    1
-                };
-                let (w_rows, b_cols) = (ranges(k, parts), ranges(m, parts));
                 let g = g_layers.next().expect("G_l");
-                let dbs = split_rows(db, 1, &b_cols).into_iter();
-                let dws = split_rows(dw, m, &w_rows).into_iter();
-                for (((r, c), db), dw) in w_rows.iter().zip(&b_cols).zip(dbs).zip(dws) {
-                    units.push(((i, l), g, (r.clone(), c.start), db, dw));
+                for (r, c, db, dw) in param_grad_blocks(shape, db, dw) {
+                    units.push(((i, l), g, (r, c), db, dw));
                 }
             }
         }

@@ -33,11 +33,12 @@
 use crate::agents::kernels::context::{current_kernels, product_threads};
 pub use crate::agents::kernels::context::{on_one_thread, with_kernels, Kernels};
 use crate::agents::kernels::parallel::{
-    ranges, row_blocks, run_blocks, split_rows, MIN_SPLIT_COLS,
+    ranges, row_blocks, row_ranges, run_blocks, split_rows, MIN_SPLIT_COLS,
 };
 use crate::agents::kernels::simd::elementwise_simd;
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
+use std::ops::Range;
 use std::sync::{Arc, Mutex};
 
 /// An operand of [`gemm()`]: a row-major matrix or a transposed view of one, as element
@@ -410,14 +411,7 @@ fn input_grad_pass(
     input: Option<(&Values, &mut [f32])>,
 ) {
     let work = if input.is_some() { n * m * k } else { n * m };
-    let rows = ranges(
-        n,
-        if k >= MIN_SPLIT_COLS {
-            row_blocks(n, work)
-        } else {
-            1
-        },
-    );
+    let rows = row_ranges(n, work, k >= MIN_SPLIT_COLS);
     let (w, dx) = input.unzip();
     let mut dx_blocks = dx.map(|dx| split_rows(dx, k, &rows).into_iter());
     let blocks: Vec<_> = rows
@@ -435,9 +429,47 @@ fn input_grad_pass(
     });
 }
 
+/// A layer's parameter gradients `dW (k x m)` and `db` cut into the blocks of a pass
+/// over `n` rows of `G`: `(dW's rows, db's first column, db's block, dW's block)`, by
+/// `dW`'s rows and `db`'s columns, so that each element is still summed over every row
+/// of `G` in order.
+pub(super) type ParamGradBlock<'a> = (Range<usize>, usize, &'a mut [f32], &'a mut [f32]);
+
+/// See [`ParamGradBlock`].
+pub(super) fn param_grad_blocks<'a>(
+    (n, k, m): (usize, usize, usize),
+    db: &'a mut [f32],
+    dw: &'a mut [f32],
+) -> Vec<ParamGradBlock<'a>> {
+    let parts = if m >= MIN_SPLIT_COLS {
+        row_blocks(k, k * n * m)
+    } else {
+        1
+    };
+    let (w_rows, b_cols) = (ranges(k, parts), ranges(m, parts));
+    let (dbs, dws) = (split_rows(db, 1, &b_cols), split_rows(dw, m, &w_rows));
+    let blocks = w_rows.into_iter().zip(b_cols).zip(dbs).zip(dws);
+    blocks
+        .map(|(((r, c), db), dw)| (r, c.start, db, dw))
+        .collect()
+}
+
+/// One block of a layer's parameter gradients: `db += sum_rows G[:, first..]` and
+/// `dW_block += X^T_block G` (`G: n x m`), where `xt` is `rows` rows of `X^T`.
+pub(super) fn add_param_grads(
+    kernels: Kernels,
+    (n, m): (usize, usize),
+    g: &[f32],
+    (xt, rows): (View, usize),
+    (db, first): (&mut [f32], usize),
+    dw: &mut [f32],
+) {
+    add_row_sums(db, g, m, first);
+    gemm(kernels, (rows, n, m), dw, true, xt, View::rows(g, m));
+}
+
 /// The backward pass's second half: `db += sum_rows G` and `dW (k x m) += X^T (k x n)
-/// G (n x m)`, by blocks of `dW`'s rows and `db`'s columns, so that each element is
-/// still summed over every row of `G` in order.
+/// G (n x m)`, by [`param_grad_blocks`].
 fn param_grad_pass(
     kernels: Kernels,
     (n, k, m): (usize, usize, usize),
@@ -446,23 +478,9 @@ fn param_grad_pass(
     db: &mut [f32],
     dw: &mut [f32],
 ) {
-    let parts = if m >= MIN_SPLIT_COLS {
-        row_blocks(k, k * n * m)
-    } else {
-        1
-    };
-    let (w_rows, b_cols) = (ranges(k, parts), ranges(m, parts));
-    let mut db_blocks = split_rows(db, 1, &b_cols).into_iter();
-    let blocks: Vec<_> = w_rows
-        .iter()
-        .zip(split_rows(dw, m, &w_rows))
-        .zip(&b_cols)
-        .map(|((r, dw), c)| (r, dw, c, db_blocks.next().expect("as many blocks")))
-        .collect();
-    run_blocks(blocks, |(r, dw, c, db)| {
-        add_row_sums(db, g, m, c.start);
+    run_blocks(param_grad_blocks((n, k, m), db, dw), |(r, c, db, dw)| {
         let xt = View::block_transposed(x, k, r.start);
-        gemm(kernels, (r.len(), n, m), dw, true, xt, View::rows(g, m));
+        add_param_grads(kernels, (n, m), g, (xt, r.len()), (db, c), dw);
     });
 }
 
@@ -560,14 +578,7 @@ where
     let (w_values, b_values) = values.unzip();
     let bias = Values::of(&b, b_values);
     let (xv, wv) = (Pooled::copy_of(&x), Values::of(&w, w_values));
-    let rows = ranges(
-        n,
-        if m >= MIN_SPLIT_COLS {
-            row_blocks(n, n * k * m)
-        } else {
-            1
-        },
-    );
+    let rows = row_ranges(n, n * k * m, m >= MIN_SPLIT_COLS);
     let mut y = vec![0.0f32; n * m];
     // Where the ReLU passes gradient (Y > 0), kept for the backward pass.
     let mut open: Vec<bool> = vec![false; if relu && backward { n * m } else { 0 }];

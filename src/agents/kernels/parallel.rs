@@ -53,6 +53,12 @@ pub(crate) fn row_blocks(rows: usize, work: usize) -> usize {
         .max(1)
 }
 
+/// `0..rows` in the [`row_blocks`] of a pass of `work` multiply-adds, or whole where
+/// it `splits` not (a product of fewer than [`MIN_SPLIT_COLS`] output columns).
+pub(crate) fn row_ranges(rows: usize, work: usize, splits: bool) -> Vec<Range<usize>> {
+    ranges(rows, if splits { row_blocks(rows, work) } else { 1 })
+}
+
 /// `0..len` cut into `parts` contiguous ranges whose lengths differ by at most one,
 /// the longer ones first.
 pub(crate) fn ranges(len: usize, parts: usize) -> Vec<Range<usize>> {
