@@ -3,7 +3,9 @@
 steps/s with its range, the median ratio to the matmul ceiling, the median ceiling and the
 allocations per step; per later build the ratio to the first build within each round
 (median and range); and, for builds run on more than one thread, the median speed-up over
-one thread timed in the same process (range), as a Markdown table. A build run at several
+one thread timed in the same process (range), with, where the CSV has it, the median
+speed-up of independent products on every thread and the step's share of it (the median
+over runs of speed-up / independent speed-up), as a Markdown table. A build run at several
 thread counts is one build per count (`NAME@THREADS`).
 
     scripts/bench-pairs-summary.py runs.csv > summary.md
@@ -36,6 +38,8 @@ def main(path):
     multi = [b for b in builds if any(r["build"] == b and r.get("speedup") for r in rows)]
     for b in multi:
         head += [f"{b}: speed-up over 1 thread (range)"]
+        if any(r["build"] == b and r.get("independent_speedup") for r in rows):
+            head += [f"{b}: independent products' speed-up (range)", f"{b}: share of it (range)"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for env, algo in configs:
@@ -55,8 +59,16 @@ def main(path):
             q = [per_round[(env, algo, r)][b] / per_round[(env, algo, r)][base] for r in rounds]
             cells += [f"{statistics.median(q):.2f} ({min(q):.2f}-{max(q):.2f})"]
         for b in multi:
-            q = [float(r["speedup"]) for r in by[(env, algo, b)]]
+            rs = by[(env, algo, b)]
+            q = [float(r["speedup"]) for r in rs]
             cells += [f"{statistics.median(q):.2f} ({min(q):.2f}-{max(q):.2f})"]
+            if any(r.get("independent_speedup") for r in rows if r["build"] == b):
+                ind = [float(r["independent_speedup"]) for r in rs]
+                share = [float(r["speedup"]) / float(r["independent_speedup"]) for r in rs]
+                cells += [
+                    f"{statistics.median(ind):.2f} ({min(ind):.2f}-{max(ind):.2f})",
+                    f"{statistics.median(share):.2f} ({min(share):.2f}-{max(share):.2f})",
+                ]
         print("| " + " | ".join(cells) + " |")
     ceil = [float(r["ceiling_gflops"]) for r in rows]
     print()

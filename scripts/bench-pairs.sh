@@ -6,7 +6,8 @@
 # configuration, so that they see the same machine; the CSV has one row per run: env
 # steps/s, the ratio to the in-process matmul ceiling, the ceiling, heap allocations per
 # step, and, above one thread, the same binary's one-thread rate timed in the same
-# process and the speed-up over it.
+# process, the speed-up over it, and the speed-up of the preset's widest product computed
+# independently on every thread at once (the cores' own scaling, see `opac bench`).
 # scripts/bench-pairs-summary.py summarises it (medians, spreads, pair ratios).
 set -euo pipefail
 rounds=5
@@ -23,7 +24,7 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ $# -ge 1 ] || { echo "usage: bench-pairs.sh [--rounds N] [--steps S] [--envs E] [--algos A] NAME=BINARY[:THREADS] ..." >&2; exit 2; }
-echo "env,algo,round,build,threads,steps_per_s,ceiling_ratio,ceiling_gflops,allocs_per_step,one_thread_steps_per_s,speedup"
+echo "env,algo,round,build,threads,steps_per_s,ceiling_ratio,ceiling_gflops,allocs_per_step,one_thread_steps_per_s,speedup,independent_speedup"
 for env in $envs; do
   for algo in $algos; do
     for round in $(seq 1 "$rounds"); do
@@ -38,7 +39,7 @@ import json, sys
 r = json.loads(sys.argv[1])
 one = r.get("one_thread") or {}
 row = sys.argv[2:7] + [r["env_steps_per_s"], r["ceiling_ratio"], r["matmul_gflops"], r["allocations_per_step"],
-                       one.get("env_steps_per_s", ""), one.get("speedup", "")]
+                       one.get("env_steps_per_s", ""), one.get("speedup", ""), one.get("independent_speedup", "")]
 print(",".join(str(x) for x in row))
 ' "$out" "$env" "$algo" "$round" "$name" "$threads"
       done

@@ -173,7 +173,7 @@ fn json_report_times_each_part_once_inside_its_interval() {
 
 /// Without `--threads` the bench runs on the available cores; on more than one thread
 /// it also times the same steps on one, and reports the speed-up as the ratio of the
-/// two rates.
+/// two rates, next to the speed-up of independent products on every thread.
 #[test]
 fn threads_default_to_the_cores_and_several_report_the_speed_up_over_one() {
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
@@ -197,5 +197,13 @@ fn threads_default_to_the_cores_and_several_report_the_speed_up_over_one() {
         let speedup = v["one_thread"]["speedup"].as_f64().unwrap();
         assert!(alone > 0.0 && alone.is_finite(), "{v}");
         assert!(((rate / alone) / speedup - 1.0).abs() < 1e-9, "{v}");
+        // Beside it, the speed-up of SAC's widest product (batch 256 through 256 hidden
+        // units) computed independently on every thread, and the step's share of it.
+        let one = &v["one_thread"];
+        assert_eq!(one["product"], serde_json::json!([256, 256, 256]), "{v}");
+        let independent = one["independent_speedup"].as_f64().unwrap();
+        assert!(independent > 0.0 && independent.is_finite(), "{v}");
+        let share = one["of_independent"].as_f64().unwrap();
+        assert!((share * independent / speedup - 1.0).abs() < 1e-9, "{v}");
     }
 }

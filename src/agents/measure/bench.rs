@@ -8,7 +8,10 @@
 //! work of the step ([`StepFlops`]) and the rate that gives, next to the rate of a large
 //! single-precision matrix product measured in the same process with the same kernels
 //! as the layers' products (`gemm` 0.19, [`crate::agents::kernels::linear`]), so the ratio stays
-//! meaningful on a busy machine.
+//! meaningful on a busy machine. On several threads it also reports the speed-up over
+//! one thread, next to the speed-up the machine gives the step's widest product when
+//! each thread computes one of its own ([`independent_product_speedups`]): what the
+//! cores deliver with nothing shared, against which the split of one update is read.
 
 use crate::agents::engine::{EngineError, PhaseTimes};
 use crate::agents::kernels::linear::{gemm, on_one_thread, Kernels, View};
@@ -21,6 +24,7 @@ use crate::envs::EnvError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 /// Why a benchmark could not run.
@@ -289,7 +293,23 @@ pub struct OneThread {
     pub env_steps_per_s: f64,
     /// The pool's rate over this one.
     pub speedup: f64,
+    /// `(m, k, n)` of the product behind `independent_speedup`: the batch through the
+    /// widest hidden layer, `batch x h x h`.
+    pub product: (usize, usize, usize),
+    /// Median over [`PRODUCT_ROUNDS`] rounds each side of the steps of
+    /// [`independent_product_speedups`]: the speed-up of that product when every thread
+    /// computes its own at once, over one thread.
+    pub independent_speedup: f64,
+    /// `speedup / independent_speedup`: the step's speed-up against what the cores give
+    /// independent products.
+    pub of_independent: f64,
 }
+
+/// Rounds of [`independent_product_speedups`] before the steps, and again after them.
+pub const PRODUCT_ROUNDS: usize = 4;
+
+/// Products each thread computes in one round of [`independent_product_speedups`].
+const PRODUCTS_PER_ROUND: usize = 32;
 
 /// Rounds in which the pool's steps and the one-thread steps alternate, so that a drift
 /// of the machine's speed falls on both.
@@ -328,6 +348,61 @@ pub fn matmul_rates(size: usize, reps: usize) -> Vec<f64> {
             flop / t / 1e9
         })
         .collect()
+}
+
+/// The speed-up of `rounds` rounds of the product `m x k x n` computed by every thread of
+/// rayon's pool at once, each its own operands and each product on its own thread, over
+/// the same product on one thread alone: per round, `p` threads' `reps` products each
+/// in time `t_p` against `reps` on this thread in `t_1` give `p t_1 / t_p`. Nothing is
+/// shared and nothing waits, so this is what the cores themselves give the product when
+/// all of them compute (their shared caches and memory, and the host's scheduling of
+/// them, included). A split of one update is read against it: near 1 of it, the split
+/// costs little beyond what computing on every core costs any work. It is a reference,
+/// not a strict bound: the blocks of a split product share their operands in cache.
+pub fn independent_product_speedups(
+    (m, k, n): (usize, usize, usize),
+    rounds: usize,
+    reps: usize,
+) -> Vec<f64> {
+    let threads = rayon::current_num_threads();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x1d5e);
+    let mut draw =
+        |len: usize| -> Vec<f32> { (0..len).map(|_| rng.gen_range(-1.0..1.0)).collect() };
+    let operands: Vec<Mutex<[Vec<f32>; 3]>> = (0..threads)
+        .map(|_| Mutex::new([draw(m * k), draw(k * n), vec![0.0; m * n]]))
+        .collect();
+    let products = |operands: &Mutex<[Vec<f32>; 3]>, count: usize| {
+        let mut guard = operands.lock().expect("one thread each");
+        let [a, b, c] = &mut *guard;
+        on_one_thread(|| {
+            for _ in 0..count {
+                let (a, b) = (View::rows(a, k), View::rows(b, n));
+                gemm(Kernels::Fast, (m, k, n), c, false, a, b);
+            }
+        });
+        std::hint::black_box(&c);
+    };
+    // Untimed: each thread's first product (page faults, gemm's per-thread buffer).
+    rayon::broadcast(|ctx| products(&operands[ctx.index()], 1));
+    products(&operands[0], 1);
+    (0..rounds)
+        .map(|_| {
+            let clock = Instant::now();
+            products(&operands[0], reps);
+            let alone = clock.elapsed().as_secs_f64();
+            let clock = Instant::now();
+            rayon::broadcast(|ctx| products(&operands[ctx.index()], reps));
+            let together = clock.elapsed().as_secs_f64();
+            threads as f64 * alone / together
+        })
+        .collect()
+}
+
+/// The product behind [`OneThread::independent_speedup`]: the batch through the widest
+/// hidden layer of `spec`, `batch x h x h`.
+pub fn widest_product(spec: &Spec) -> (usize, usize, usize) {
+    let h = spec.hidden.iter().copied().max().unwrap_or(1);
+    (spec.batch_size, h, h)
 }
 
 /// A replay buffer of `fill` random transitions: observations uniform in [-1, 1],
@@ -434,6 +509,12 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
 
     let half = cfg.matmul_reps.div_ceil(2);
     let mut before = matmul_rates(cfg.matmul_size, half);
+    let product = widest_product(&spec);
+    let several = alone.is_some();
+    let independent_rounds = || {
+        several.then(|| independent_product_speedups(product, PRODUCT_ROUNDS, PRODUCTS_PER_ROUND))
+    };
+    let independent_before = independent_rounds();
 
     steps(&mut trainer, cfg.warmup, false)?;
     let at_warmup = trainer.times();
@@ -459,7 +540,11 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         .zip(alone_at_warmup.as_ref())
         .map(|(a, w)| since(&a.times(), w).total.as_secs_f64());
 
+    let independent_after = independent_rounds();
     let mut after = matmul_rates(cfg.matmul_size, cfg.matmul_reps - half);
+    let independent_speedup = independent_before
+        .zip(independent_after)
+        .map(|(b, a)| median(&mut [b, a].concat()));
     let matmul_gflops_before = median(&mut before);
     let matmul_gflops_after = if after.is_empty() {
         matmul_gflops_before
@@ -510,10 +595,15 @@ pub fn run(cfg: &BenchConfig) -> Result<BenchReport, BenchError> {
         ceiling_ratio: achieved_gflops / matmul_gflops,
         allocations_per_step: crate::alloc_count::installed()
             .then(|| allocations as f64 / n.max(1) as f64),
-        one_thread: alone_secs.map(|a| OneThread {
-            env_steps_per_s: n as f64 / a,
-            speedup: a / secs,
-        }),
+        one_thread: alone_secs
+            .zip(independent_speedup)
+            .map(|(a, independent)| OneThread {
+                env_steps_per_s: n as f64 / a,
+                speedup: a / secs,
+                product,
+                independent_speedup: independent,
+                of_independent: a / secs / independent,
+            }),
     })
 }
 
@@ -574,8 +664,17 @@ impl BenchReport {
         };
         let alone = match &self.one_thread {
             Some(o) => format!(
-                "\none thread        {:.2} env steps/s (rounds interleaved): speed-up {:.2}x",
-                o.env_steps_per_s, o.speedup
+                "\none thread        {:.2} env steps/s (rounds interleaved): speed-up {:.2}x\n\
+                 independent       {}x{}x{} products, one per thread at once: speed-up {:.2}x \
+                 (median of {} rounds); the step's is {:.2} of it",
+                o.env_steps_per_s,
+                o.speedup,
+                o.product.0,
+                o.product.1,
+                o.product.2,
+                o.independent_speedup,
+                2 * PRODUCT_ROUNDS,
+                o.of_independent
             ),
             None => String::new(),
         };
@@ -613,6 +712,30 @@ mod tests {
         let n = spec.batch_size as f64;
         let width = (2 + spec.tadd_k) as f64;
         assert_eq!(f.target, 2.0 * n * pa + width * 2.0 * n * pc);
+    }
+
+    #[test]
+    fn the_independent_product_is_the_batch_through_the_widest_hidden_layer() {
+        assert_eq!(widest_product(&Spec::preset(Algo::Opac)), (256, 512, 512));
+        let mut spec = Spec::preset(Algo::Tadd);
+        spec.hidden = vec![64, 300, 128];
+        assert_eq!(widest_product(&spec), (spec.batch_size, 300, 300));
+    }
+
+    /// One figure per round, each a ratio of two positive times; their size is the
+    /// machine's, for `opac bench` to report, not for a test to judge.
+    #[test]
+    fn independent_products_give_one_speed_up_per_round() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let speedups = pool.install(|| independent_product_speedups((16, 24, 8), 3, 2));
+        assert_eq!(speedups.len(), 3);
+        assert!(
+            speedups.iter().all(|s| s.is_finite() && *s > 0.0),
+            "{speedups:?}"
+        );
     }
 
     #[test]
