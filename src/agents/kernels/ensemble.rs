@@ -14,6 +14,8 @@
 //! pass runs its gradient chains (and the input's gradient) by the same row blocks,
 //! then every `dW_l,i` by blocks of its rows and `db_l,i` by blocks of its columns. Each
 //! element is summed as on one thread, so the bits do not depend on the thread count.
+//! On the fast kernels, the backward pass first writes the larger `W_l,i^T` out
+//! row-major (`transpose`), once for every row block, for its products `G W^T`.
 //!
 //! ```text
 //! forward    H_0 = act(X [W_0,1 | ... | W_0,M] + [b_0,1 | ... | b_0,M])     one product
@@ -43,7 +45,10 @@ use super::linear::{
     add_bias_act, add_param_grads, dense, gemm, gemm_block, grad_bufs, masked_grad,
     param_grad_blocks, Kernels, Pooled, View,
 };
-use super::parallel::{ranges, row_ranges, run_blocks, split_rows, MIN_SPLIT_COLS};
+use super::parallel::{
+    elementwise_parts, ranges, row_ranges, run_blocks, split_rows, MIN_SPLIT_COLS,
+};
+use super::transpose::{transpose_columns, transposed_stride, MIN_TRANSPOSED};
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
 use std::ops::Range;
@@ -260,6 +265,7 @@ where
     if backward {
         let y_key = y.clone();
         tape.add_backward_op(move |grads| {
+            let transposed = TransposedWeights::new(kernels, &wv, &sizes, x_grad);
             let back = BackwardPass {
                 kernels,
                 n,
@@ -268,6 +274,7 @@ where
                 h0: h0.data(),
                 hidden: &hidden,
                 wv: &wv,
+                transposed: &transposed,
                 y_open: y_values.as_deref(),
             };
             let input = x_grad.then_some(&x);
@@ -299,8 +306,66 @@ struct BackwardPass<'a> {
     hidden: &'a [Vec<Pooled>],
     /// `wv[i][l]`: member i's `W_l`, row-major.
     wv: &'a [Vec<Arc<Vec<f32>>>],
+    /// Those `W_l,i^T` written out for their input-gradient products.
+    transposed: &'a TransposedWeights,
     /// The output `Y`, where a last ReLU masks its gradient.
     y_open: Option<&'a [f32]>,
+}
+
+/// The members' `W_l^T` written out row-major (see [`super::transpose`]) where the fast
+/// kernels compute `G_l W_l^T` and `W_l` has at least [`MIN_TRANSPOSED`] elements: for
+/// every layer but the first, and for the first where the input gets a gradient.
+/// `at[i][l]` is where member `i`'s `W_l^T` starts in `buf`, its rows
+/// `transposed_stride(d_l)` apart. Which are written depends on the networks' sizes and
+/// the kernels alone, and the copy changes no product's bits, so neither does the
+/// thread count.
+struct TransposedWeights {
+    buf: Pooled,
+    at: Vec<Vec<Option<usize>>>,
+}
+
+impl TransposedWeights {
+    /// The copies for the members' weights `wv` (sizes `d_0 .. d_L` in `sizes`), each
+    /// written by blocks of its rows on the pool.
+    fn new(kernels: Kernels, wv: &[Vec<Arc<Vec<f32>>>], sizes: &[usize], x_grad: bool) -> Self {
+        let depth = sizes.len() - 1;
+        let mut len = 0;
+        let at: Vec<Vec<Option<usize>>> = wv
+            .iter()
+            .map(|_| {
+                (0..depth)
+                    .map(|l| {
+                        let (k, m) = (sizes[l], sizes[l + 1]);
+                        let wanted = kernels == Kernels::Fast
+                            && (l > 0 || x_grad)
+                            && k * m >= MIN_TRANSPOSED;
+                        wanted.then(|| {
+                            len += m * transposed_stride(k);
+                            len - m * transposed_stride(k)
+                        })
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut buf = Pooled::scratch(len);
+        let mut rest = buf.data_mut();
+        let mut units = Vec::new();
+        for (layers, w) in at.iter().zip(wv) {
+            for (l, _) in layers.iter().enumerate().filter(|(_, a)| a.is_some()) {
+                let (k, m, stride) = (sizes[l], sizes[l + 1], transposed_stride(sizes[l]));
+                let (mine, tail) = std::mem::take(&mut rest).split_at_mut(m * stride);
+                rest = tail;
+                let cols = ranges(m, elementwise_parts(k * m));
+                for (c, dst) in cols.iter().zip(split_rows(mine, stride, &cols)) {
+                    units.push((&w[l][..], (k, m), c.clone(), dst, stride));
+                }
+            }
+        }
+        run_blocks(units, |(w, shape, c, dst, stride)| {
+            transpose_columns(w, shape, c, dst, stride)
+        });
+        TransposedWeights { buf, at }
+    }
 }
 
 /// Each member's `(W_l, b_l)` tensors, the keys of their gradients.
@@ -348,6 +413,16 @@ impl BackwardPass<'_> {
         }
     }
 
+    /// `W_l,i^T`, the right operand of `G_l,i W_l,i^T`: its copy where written, else a
+    /// view of `W_l,i`.
+    fn weights_transposed(&self, i: usize, l: usize) -> View<'_> {
+        let (k, m) = (self.sizes[l], self.sizes[l + 1]);
+        match self.transposed.at[i][l] {
+            Some(at) => View::block(&self.transposed.buf.data()[at..], transposed_stride(k), 0),
+            None => View::transposed(&self.wv[i][l], m),
+        }
+    }
+
     /// `H_l-1,i^T` (`H_-1 = X`) from its row `first` on: the left operand of a block of
     /// `dW_l,i`'s rows.
     fn input_transposed(&self, i: usize, l: usize, first: usize) -> View<'_> {
@@ -384,7 +459,7 @@ impl BackwardPass<'_> {
             // G_l-1,i = (G_l,i W_l,i^T) * 1[H_l-1,i > 0]
             let d = &mut d_buf[..r.len() * k];
             let (below, above) = gs.split_at_mut(l);
-            let (gv, wt) = (View::rows(above[0], m), View::transposed(&self.wv[i][l], m));
+            let (gv, wt) = (View::rows(above[0], m), self.weights_transposed(i, l));
             gemm(kernels, (r.len(), m, k), d, false, gv, wt);
             masked_grad(
                 &mut *below[l - 1],
@@ -402,7 +477,7 @@ impl BackwardPass<'_> {
     /// `dX += G_0,i W_0,i^T` on the rows of `g0` (`G_0,i`) and `dx` (those of `dX`).
     fn add_input_grad(&self, i: usize, g0: &[f32], dx: &mut [f32]) {
         let (d0, d1) = (self.sizes[0], self.sizes[1]);
-        let (gv, wt) = (View::rows(g0, d1), View::transposed(&self.wv[i][0], d1));
+        let (gv, wt) = (View::rows(g0, d1), self.weights_transposed(i, 0));
         gemm(self.kernels, (g0.len() / d1, d1, d0), dx, true, gv, wt);
     }
 

@@ -37,10 +37,13 @@ pub(crate) const MIN_BLOCK_WORK: usize = 1 << 19;
 /// thread of the pool (one inside [`on_one_thread`]), none under
 /// [`MIN_ELEMENTWISE_CHUNK`] elements.
 pub(crate) fn elementwise_chunks(len: usize) -> Vec<Range<usize>> {
-    ranges(
-        len,
-        product_threads().min(len / MIN_ELEMENTWISE_CHUNK).max(1),
-    )
+    ranges(len, elementwise_parts(len))
+}
+
+/// How many chunks an element-wise pass over `len` elements is split into (see
+/// [`elementwise_chunks`]).
+pub(crate) fn elementwise_parts(len: usize) -> usize {
+    product_threads().min(len / MIN_ELEMENTWISE_CHUNK).max(1)
 }
 
 /// How many row blocks a pass over `rows` rows of `work` multiply-adds in all is split
@@ -120,6 +123,7 @@ pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
 mod tests {
     use super::*;
     use crate::agents::kernels::linear::{gemm, Kernels, View};
+    use crate::agents::kernels::transpose::transposed_stride;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -168,7 +172,7 @@ mod tests {
 
     /// Whatever the row blocks (of at least [`MIN_BLOCK_ROWS`] rows), a product's bits
     /// are the whole product's, on both kernels, with and without accumulation, `A`
-    /// row-major or transposed, when `B` has at least [`MIN_SPLIT_COLS`] columns. This
+    /// row-major or transposed, `B` row-major with rows `n` or more apart, when `B` has at least [`MIN_SPLIT_COLS`] columns. This
     /// is what lets the split follow the thread count.
     #[test]
     fn a_product_split_by_rows_has_the_whole_products_bits() {
@@ -179,8 +183,21 @@ mod tests {
                 let mut draw =
                     |len| -> Vec<f32> { (0..len).map(|_| rng.gen_range(-1.0f32..1.0)).collect() };
                 let (a, b, c0) = (draw(m * k), draw(k * n), draw(m * n));
-                let bv = View::rows(&b, n);
-                for (accumulate, a_transposed) in [(false, false), (true, false), (true, true)] {
+                // `B` row-major, and with rows padded as a transposed copy's are.
+                let stride = transposed_stride(n);
+                let mut b_padded = vec![0.0f32; k * stride];
+                for (row, padded) in b.chunks_exact(n).zip(b_padded.chunks_exact_mut(stride)) {
+                    padded[..n].copy_from_slice(row);
+                }
+                let (rows_b, padded_b) = (View::rows(&b, n), View::block(&b_padded, stride, 0));
+                let forms = [
+                    (false, false, (rows_b, "rows")),
+                    (true, false, (rows_b, "rows")),
+                    (false, false, (padded_b, "padded rows")),
+                    (true, false, (padded_b, "padded rows")),
+                    (true, true, (rows_b, "rows")),
+                ];
+                for (accumulate, a_transposed, (bv, b_form)) in forms {
                     let a_rows = |r: &Range<usize>| match a_transposed {
                         false => View::rows(&a[r.start * k..r.end * k], k),
                         true => View::block_transposed(&a, m, r.start),
@@ -211,7 +228,7 @@ mod tests {
                             .all(|(x, y)| x.to_bits() == y.to_bits());
                         if !same && n >= MIN_SPLIT_COLS {
                             failures.push(format!(
-                                "{kernels:?} {m}x{k}x{n} (A transposed: {a_transposed}, accumulate: {accumulate}) in {parts}"
+                                "{kernels:?} {m}x{k}x{n} (A transposed: {a_transposed}, accumulate: {accumulate}, B in {b_form}) in {parts}"
                             ));
                         }
                     }
