@@ -490,6 +490,8 @@ fn flagged(e: TrainError) -> anyhow::Error {
 
 /// Sizes rayon's global pool, which the training step runs on, before its first use;
 /// refuses 0 (which rayon would read as "its own default") and more than [`MAX_THREADS`].
+/// The calling thread is one of the pool's `n`: the loop that steps the environment and
+/// the engine runs there, so no update waits for another thread to wake and take it.
 pub(crate) fn set_threads(n: usize) -> anyhow::Result<()> {
     if n == 0 {
         bail!("--threads must be at least 1");
@@ -499,6 +501,7 @@ pub(crate) fn set_threads(n: usize) -> anyhow::Result<()> {
     }
     rayon::ThreadPoolBuilder::new()
         .num_threads(n)
+        .use_current_thread()
         .build_global()
         .context("setting the thread count")
 }
