@@ -15,6 +15,7 @@
 use super::context::{current_kernels, on_one_thread, product_threads, with_kernels};
 use rayon::prelude::*;
 use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Fewest elements an element-wise pass hands to one thread: below it, waking a second
 /// thread costs more than the pass.
@@ -112,11 +113,49 @@ pub(crate) fn run_blocks<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
 /// on a thread of the pool, which works through its own block at once, instead of on
 /// a thread that waits for two others to wake.
 pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    if product_threads() == 1 || rayon::current_thread_index().is_some() {
+    if product_threads() == 1 {
         return f();
     }
+    if rayon::current_thread_index().is_some() {
+        return keeping_awake(f);
+    }
     let kernels = current_kernels();
-    rayon::scope(|_| with_kernels(kernels, f))
+    rayon::scope(|_| with_kernels(kernels, || keeping_awake(f)))
+}
+
+/// Runs `f` here (a thread of the pool) while every other thread of the pool waits for
+/// its blocks awake: each takes a job that runs whatever work the pool has (the blocks
+/// of `f`'s passes) and spins between them, until `f` is done. A thread that has gone
+/// to sleep takes tens of microseconds to wake, and between two passes, over the serial
+/// work of a step, the pool's threads would otherwise fall asleep.
+fn keeping_awake<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    /// Says `f` is done when dropped, also when it panics, so that the jobs end.
+    struct Done<'a>(&'a AtomicBool);
+    impl Drop for Done<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
+    let done = AtomicBool::new(false);
+    let home = rayon::current_thread_index();
+    rayon::scope(|s| {
+        for _ in 1..rayon::current_num_threads() {
+            s.spawn(|_| {
+                // The job may come back to `f`'s own thread, waiting for a block of its
+                // own: it must not spin there.
+                if rayon::current_thread_index() == home {
+                    return;
+                }
+                while !done.load(Ordering::Acquire) {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        std::hint::spin_loop();
+                    }
+                }
+            });
+        }
+        let _done = Done(&done);
+        f()
+    })
 }
 
 #[cfg(test)]
@@ -126,6 +165,34 @@ mod tests {
     use crate::agents::kernels::transpose::transposed_stride;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    /// On a pool of three threads, `on_pool`'s passes run on every thread, its value
+    /// comes back, and a panic inside it ends the jobs that keep the other threads
+    /// awake and reaches the caller, instead of leaving them spinning.
+    #[test]
+    fn on_pool_runs_on_every_thread_and_lets_a_panic_through() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap();
+        let threads = pool.install(|| {
+            on_pool(|| {
+                let seen = std::sync::Mutex::new(std::collections::BTreeSet::new());
+                for _ in 0..50 {
+                    run_blocks((0..6).collect(), |_: usize| {
+                        std::thread::sleep(std::time::Duration::from_millis(1));
+                        seen.lock().unwrap().insert(rayon::current_thread_index());
+                    });
+                }
+                seen.into_inner().unwrap().len()
+            })
+        });
+        assert_eq!(threads, 3, "every thread of the pool ran blocks");
+        let caught = pool.install(|| {
+            std::panic::catch_unwind(|| on_pool(|| -> usize { panic!("inside the step") }))
+        });
+        assert!(caught.is_err(), "the panic reaches the caller");
+    }
 
     #[test]
     fn ranges_cover_the_length_in_order_and_differ_by_at_most_one() {
