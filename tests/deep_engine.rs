@@ -49,7 +49,7 @@ fn random_replay(seed: u64) -> ReplayBuffer {
     b
 }
 
-fn values(ms: &[&Mat]) -> Vec<Vec<f32>> {
+fn values(ms: &[Mat]) -> Vec<Vec<f32>> {
     ms.iter().map(|m| m.as_vec()).collect()
 }
 

@@ -325,7 +325,7 @@ fn actor_loss_and_its_gradient_are_the_papers_computed_by_hand() {
             .actor
             .params()
             .iter()
-            .map(|p| grads.get_or_alloc_mut(*p).expect("CPU allocation").to_vec())
+            .map(|p| grads.get_or_alloc_mut(p).expect("CPU allocation").to_vec())
             .collect();
         let fd = hand_gradient(&e, &obs, kappa64.as_deref(), objective(algo));
         let names = e.actor.param_names("actor");

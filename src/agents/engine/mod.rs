@@ -804,7 +804,7 @@ impl Engine {
         for net in self.actor.nets_mut() {
             net.step_params(&mut grads, |j, p, g| opt.step_slice(first + j, bc, p, g))
                 .expect("CPU allocation");
-            first += net.params().len();
+            first += net.param_count();
         }
         Ok((lv, log_pi_values))
     }
@@ -916,8 +916,8 @@ impl Engine {
     }
 
     /// Every network parameter, named, in a fixed order.
-    pub fn named_params(&self) -> Vec<(String, &Mat)> {
-        let mut out: Vec<(String, &Mat)> = Vec::new();
+    pub fn named_params(&self) -> Vec<(String, Mat)> {
+        let mut out: Vec<(String, Mat)> = Vec::new();
         out.extend(
             self.actor
                 .param_names("actor")

@@ -49,7 +49,7 @@ fn adam_step_reference(opt: &mut Adam, params: &mut [&mut Mat], grads: &[Vec<f32
 }
 
 /// Polyak averaging as first written.
-fn polyak_reference(target: &mut [&mut Mat], online: &[&Mat], tau: f32) {
+fn polyak_reference(target: &mut [&mut Mat], online: &[Mat], tau: f32) {
     assert_eq!(target.len(), online.len());
     for (t, o) in target.iter_mut().zip(online) {
         let mut tv = t.as_vec();
@@ -154,7 +154,7 @@ impl Engine {
             let g: Vec<Vec<f32>> = self.critics[i]
                 .params()
                 .iter()
-                .map(|p| grads.get(*p).as_vec())
+                .map(|p| grads.get(p).as_vec())
                 .collect();
             adam_step_reference(
                 &mut self.critic_opts[i],
@@ -224,7 +224,7 @@ impl Engine {
                 .actor
                 .params()
                 .iter()
-                .map(|p| grads.get(*p).as_vec())
+                .map(|p| grads.get(p).as_vec())
                 .collect();
             adam_step_reference(&mut self.actor_opt, &mut self.actor.params_mut(), &g);
             metrics.actor_loss = Some(lv);

@@ -60,7 +60,7 @@ impl Adam {
     }
 
     /// Adam for these parameters.
-    pub fn for_params(lr: f64, params: &[&Mat]) -> Adam {
+    pub fn for_params(lr: f64, params: &[Mat]) -> Adam {
         let sizes: Vec<usize> = params.iter().map(|p| p.shape().0 * p.shape().1).collect();
         Adam::new(lr, &sizes)
     }

@@ -10,11 +10,16 @@
 //! dfdx 0.13 lends no slice of a tensor's data, so every read of a parameter tensor is
 //! a copy. An [`Mlp`] therefore keeps its parameters' values a second time, as shared
 //! vectors ([`Mlp::param_values`]) that the critic ensemble and the fused dense layer
-//! read without copying and that Adam, Polyak and TADD's snapshots update in place before writing the tensors
-//! ([`Mlp::step_params`], [`Mlp::polyak_from`], [`Mlp::copy_values_from`]). The copy is
-//! known to equal the tensors because every other write goes through `&mut` access
-//! ([`Mlp::params_mut`], [`Mlp::layers_mut`]), which drops it; it is rebuilt from the
-//! tensors on the next in-place update.
+//! read without copying and that Adam, Polyak and TADD's snapshots update in place
+//! ([`Mlp::step_params`], [`Mlp::polyak_from`], [`Mlp::copy_values_from`]). The training
+//! step needs of the tensors only their ids (the keys of their gradients), so those
+//! updates leave the tensors' data behind the values, and whatever reads the tensors
+//! ([`Mlp::params`], [`Mlp::layers`], a pass on dfdx's own ops) first writes them, under
+//! a lock, so that a reader through `&self` sees them current: one copy per checkpoint
+//! instead of one per parameter and update (the step's largest serial pass, about
+//! 5 MB). Every other write goes through `&mut` access ([`Mlp::params_mut`],
+//! [`Mlp::layers_mut`]), which brings the tensors up to date and drops the values; they
+//! are rebuilt from the tensors on the next in-place update.
 
 pub mod adam;
 pub mod policy;
@@ -28,20 +33,45 @@ use crate::agents::tensor::{fresh, mat, Mat, Traced};
 use dfdx::prelude::*;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
 
 /// Layers `sizes[0] -> sizes[1] -> ... -> sizes[L]`, ReLU between layers and, when
 /// `relu_last`, after the last.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Mlp {
-    /// `(W, b)` per layer, `W: in x out`, `b: 1 x out`.
-    layers: Vec<(Mat, Mat)>,
+    /// The parameters' tensors, behind a lock so that a reader through `&self` can bring
+    /// their data up to date (see the module doc).
+    tensors: Mutex<Tensors>,
+    /// How many layers.
+    depth: usize,
     /// A ReLU after the last layer too (an actor's trunk), not only between layers.
     pub relu_last: bool,
-    /// The parameters' values in the order of [`Mlp::params`], equal to the tensors'
-    /// where present (see the module doc); shared with the ensemble's backward pass
-    /// until it has run, so that updating them in place copies nothing.
+    /// The parameters' values in the order of [`Mlp::params`], where present the
+    /// parameters' current values (see the module doc); shared with the ensemble's
+    /// backward pass until it has run, so that updating them in place copies nothing.
     values: Option<Vec<Arc<Vec<f32>>>>,
+}
+
+/// An [`Mlp`]'s tensors.
+#[derive(Debug, Clone)]
+struct Tensors {
+    /// `(W, b)` per layer, `W: in x out`, `b: 1 x out`.
+    layers: Vec<(Mat, Mat)>,
+    /// Their data lag the values, to be written before they are read.
+    behind: bool,
+}
+
+/// A clone shares the tensors' ids (dfdx keys gradients by id; see
+/// [`Mlp::fresh_copy`]) and, until either is updated, the values.
+impl Clone for Mlp {
+    fn clone(&self) -> Mlp {
+        Mlp {
+            tensors: Mutex::new(self.lock().clone()),
+            depth: self.depth,
+            relu_last: self.relu_last,
+            values: self.values.clone(),
+        }
+    }
 }
 
 impl Mlp {
@@ -49,7 +79,7 @@ impl Mlp {
     pub fn new(dev: &Cpu, sizes: &[usize], relu_last: bool, rng: &mut ChaCha8Rng) -> Mlp {
         assert!(sizes.len() >= 2, "an MLP needs an input and an output size");
         let mut values = Vec::with_capacity(2 * (sizes.len() - 1));
-        let layers = sizes
+        let layers: Vec<(Mat, Mat)> = sizes
             .windows(2)
             .map(|io| {
                 let (i, o) = (io[0], io[1]);
@@ -64,21 +94,64 @@ impl Mlp {
             })
             .collect();
         Mlp {
-            layers,
+            depth: layers.len(),
+            tensors: Mutex::new(Tensors {
+                layers,
+                behind: false,
+            }),
             relu_last,
             values: Some(values),
         }
     }
 
-    /// The layers `(W, b)`, `W: in x out`, `b: 1 x out`.
-    pub fn layers(&self) -> &[(Mat, Mat)] {
-        &self.layers
+    /// The tensors, whatever their data (for their ids and shapes).
+    fn lock(&self) -> MutexGuard<'_, Tensors> {
+        // A reader that panicked left the tensors whole: each is written in one call.
+        self.tensors
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The tensors, their data written first where they lag the values.
+    fn current(&self) -> MutexGuard<'_, Tensors> {
+        let mut t = self.lock();
+        if t.behind {
+            let values = self.values.as_ref().expect("values ahead of the tensors");
+            write(&mut t, values);
+        }
+        t
+    }
+
+    /// [`Mlp::current`] through `&mut`, without locking.
+    fn current_mut(&mut self) -> &mut Tensors {
+        let t = self
+            .tensors
+            .get_mut()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        if t.behind {
+            write(
+                t,
+                self.values.as_ref().expect("values ahead of the tensors"),
+            );
+        }
+        t
+    }
+
+    /// The layers `(W, b)`, `W: in x out`, `b: 1 x out`: the tensors themselves (same
+    /// ids), their data current.
+    pub fn layers(&self) -> Vec<(Mat, Mat)> {
+        self.current().layers.clone()
     }
 
     /// The layers, mutable (drops the copy of their values).
     pub fn layers_mut(&mut self) -> &mut [(Mat, Mat)] {
+        self.current_mut();
         self.values = None;
-        &mut self.layers
+        &mut self
+            .tensors
+            .get_mut()
+            .expect("not poisoned: just used")
+            .layers
     }
 
     /// Every parameter's values in the order of [`Mlp::params`]: shared, without a
@@ -99,8 +172,8 @@ impl Mlp {
     }
 
     /// Updates every parameter in place, `f(j, values of parameter j, its gradient)`,
-    /// the gradients read from `grads` (allocated as zeros where absent), then writes
-    /// the tensors: one copy per parameter instead of two.
+    /// the gradients read from `grads` (allocated as zeros where absent); the tensors
+    /// are written when next read.
     pub fn step_params(
         &mut self,
         grads: &mut Gradients<f32, Cpu>,
@@ -108,12 +181,15 @@ impl Mlp {
     ) -> Result<(), CpuError> {
         self.values_mut();
         let values = self.values.as_mut().expect("just built");
-        let tensors = self.layers.iter_mut().flat_map(|(w, b)| [w, b]);
-        for (j, (t, v)) in tensors.zip(values.iter_mut()).enumerate() {
-            let g = grads.get_or_alloc_mut(&*t)?;
-            let v = Arc::make_mut(v);
-            f(j, v, g);
-            t.copy_from(v);
+        let tensors = self
+            .tensors
+            .get_mut()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        tensors.behind = true;
+        let keys = tensors.layers.iter().flat_map(|(w, b)| [w, b]);
+        for (j, (t, v)) in keys.zip(values.iter_mut()).enumerate() {
+            let g = grads.get_or_alloc_mut(t)?;
+            f(j, &mut Arc::make_mut(v)[..], g);
         }
         Ok(())
     }
@@ -133,7 +209,7 @@ impl Mlp {
             let units: Vec<_> = chunks.iter().zip(split_rows(v, 1, &chunks)).collect();
             run_blocks(units, |(r, v)| polyak_slice(v, &o[r.clone()], tau));
         }
-        self.write_tensors();
+        self.leave_tensors_behind();
     }
 
     /// Takes `other`'s values (same sizes), keeping its own tensors (and their ids).
@@ -143,20 +219,19 @@ impl Mlp {
         for (v, o) in values.iter_mut().zip(&source) {
             Arc::make_mut(v).copy_from_slice(o);
         }
-        self.write_tensors();
+        self.leave_tensors_behind();
     }
 
-    /// The tensors take the values of the copy.
-    fn write_tensors(&mut self) {
-        let values = self.values.as_ref().expect("values to write");
-        let tensors = self.layers.iter_mut().flat_map(|(w, b)| [w, b]);
-        for (t, v) in tensors.zip(values) {
-            t.copy_from(v);
-        }
+    /// The values were updated in place: the tensors are written when next read.
+    fn leave_tensors_behind(&mut self) {
+        let tensors = self.tensors.get_mut();
+        tensors
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .behind = true;
     }
 
     fn relu_after(&self, i: usize) -> bool {
-        i + 1 < self.layers.len() || self.relu_last
+        i + 1 < self.depth || self.relu_last
     }
 
     /// Forward with frozen parameters; `x` may carry a tape (gradients then flow to
@@ -168,8 +243,8 @@ impl Mlp {
             return ensemble(&[self], x, Mat::clone, true);
         }
         let mut h = x;
-        for (i, (w, b)) in self.layers.iter().enumerate() {
-            let params = (w.clone(), b.clone());
+        for (i, (w, b)) in self.layers().into_iter().enumerate() {
+            let params = (w, b);
             h = linear_with_values(h, params, self.layer_values(i), self.relu_after(i), true);
         }
         h
@@ -198,7 +273,7 @@ impl Mlp {
             return ensemble(&[self], x, |p| p.trace(Gradients::leaky()), input_grad);
         }
         let mut h = x;
-        for (i, (w, b)) in self.layers.iter().enumerate() {
+        for (i, (w, b)) in self.layers().iter().enumerate() {
             h = linear_with_values(
                 h,
                 (w.trace(Gradients::leaky()), b.trace(Gradients::leaky())),
@@ -213,12 +288,17 @@ impl Mlp {
     /// A copy with fresh tensor ids (a plain `clone` shares ids, and dfdx keys
     /// gradients by id).
     pub fn fresh_copy(&self) -> Mlp {
+        let layers = self
+            .layers()
+            .iter()
+            .map(|(w, b)| (fresh(w), fresh(b)))
+            .collect();
         Mlp {
-            layers: self
-                .layers
-                .iter()
-                .map(|(w, b)| (fresh(w), fresh(b)))
-                .collect(),
+            tensors: Mutex::new(Tensors {
+                layers,
+                behind: false,
+            }),
+            depth: self.depth,
             relu_last: self.relu_last,
             values: Some(
                 self.param_values()
@@ -229,21 +309,33 @@ impl Mlp {
         }
     }
 
-    /// The parameters in a fixed order: `W_0, b_0, W_1, b_1, ...`.
-    pub fn params(&self) -> Vec<&Mat> {
-        self.layers.iter().flat_map(|(w, b)| [w, b]).collect()
+    /// The parameters in a fixed order, `W_0, b_0, W_1, b_1, ...`: the tensors
+    /// themselves (same ids), their data current.
+    pub fn params(&self) -> Vec<Mat> {
+        let t = self.current();
+        t.layers
+            .iter()
+            .flat_map(|(w, b)| [w.clone(), b.clone()])
+            .collect()
+    }
+
+    /// How many parameters [`Mlp::params`] has.
+    pub fn param_count(&self) -> usize {
+        2 * self.depth
     }
 
     /// The parameters, mutable, in the order of [`Mlp::params`] (drops the copy of
     /// their values).
     pub fn params_mut(&mut self) -> Vec<&mut Mat> {
-        self.values = None;
-        self.layers.iter_mut().flat_map(|(w, b)| [w, b]).collect()
+        self.layers_mut()
+            .iter_mut()
+            .flat_map(|(w, b)| [w, b])
+            .collect()
     }
 
     /// Names matching [`Mlp::params`], under `prefix`.
     pub fn param_names(&self, prefix: &str) -> Vec<String> {
-        (0..self.layers.len())
+        (0..self.depth)
             .flat_map(|i| [format!("{prefix}.{i}.w"), format!("{prefix}.{i}.b")])
             .collect()
     }
@@ -269,7 +361,9 @@ where
         .iter()
         .map(|net| {
             let values = net.param_values();
-            net.layers
+            // The tensors as the gradients' keys: their data are not read.
+            net.lock()
+                .layers
                 .iter()
                 .zip(values.chunks_exact(2))
                 .map(|((w, b), v)| LayerParams {
@@ -306,9 +400,93 @@ elementwise_simd! {
     }
 }
 
+/// `t`'s tensors take `values` (in the order of [`Mlp::params`]).
+fn write(t: &mut Tensors, values: &[Arc<Vec<f32>>]) {
+    let tensors = t.layers.iter_mut().flat_map(|(w, b)| [w, b]);
+    for (t, v) in tensors.zip(values) {
+        t.copy_from(v);
+    }
+    t.behind = false;
+}
+
 /// Whether every entry of every parameter is finite.
 pub fn all_finite(params: &[&Mat]) -> bool {
     params
         .iter()
         .all(|p| p.as_vec().iter().all(|v| v.is_finite()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agents::tensor::device;
+    use rand::SeedableRng;
+
+    fn data(params: &[Mat]) -> Vec<Vec<f32>> {
+        params.iter().map(|p| p.as_vec()).collect()
+    }
+
+    fn values(net: &Mlp) -> Vec<Vec<f32>> {
+        net.param_values().iter().map(|v| v.to_vec()).collect()
+    }
+
+    /// In-place updates leave the tensors' data behind the values, and every way of
+    /// reading the tensors (`params`, `layers`, a clone, `params_mut`) sees the updated
+    /// values, with the tensors' ids kept.
+    #[test]
+    fn updated_values_reach_the_tensors_wherever_they_are_read() {
+        let dev = device();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut online = Mlp::new(&dev, &[3, 4, 2], false, &mut rng);
+        let mut target = online.fresh_copy();
+        let mut grads = Gradients::leaky();
+        // p <- p + g, with g = 1 for W_0 through a tensor `params` returned, 0 elsewhere.
+        grads
+            .get_or_alloc_mut(&online.params()[0])
+            .unwrap()
+            .fill(1.0);
+        let add_grad = |_: usize, p: &mut [f32], g: &[f32]| {
+            p.iter_mut().zip(g).for_each(|(v, g)| *v += g);
+        };
+        let before = values(&online);
+        online.step_params(&mut grads, add_grad).unwrap();
+        assert!(online.lock().behind, "Adam's step writes no tensor");
+        let stepped = values(&online);
+        assert!(stepped[0]
+            .iter()
+            .zip(&before[0])
+            .all(|(a, b)| *a == b + 1.0));
+        assert_eq!(
+            stepped[1..],
+            before[1..],
+            "the gradients' keys are the same tensors"
+        );
+        let clone = online.clone();
+        assert_eq!(data(&online.params()), stepped);
+        assert!(!online.lock().behind);
+        assert_eq!(data(&clone.params()), stepped, "a clone taken before");
+
+        let before = values(&target);
+        target.polyak_from(&online, 0.25);
+        assert!(target.lock().behind, "Polyak writes no tensor");
+        let want: Vec<Vec<f32>> = before
+            .iter()
+            .zip(values(&online))
+            .map(|(t, o)| t.iter().zip(&o).map(|(t, o)| t * 0.75 + o * 0.25).collect())
+            .collect();
+        let layers: Vec<Mat> = target
+            .layers()
+            .into_iter()
+            .flat_map(|(w, b)| [w, b])
+            .collect();
+        assert_eq!(data(&layers), want);
+
+        target.copy_values_from(&online);
+        let mutable: Vec<Vec<f32>> = target.params_mut().iter().map(|p| p.as_vec()).collect();
+        assert_eq!(
+            mutable,
+            values(&online),
+            "params_mut sees the copied values"
+        );
+    }
 }

@@ -215,7 +215,7 @@ impl Actor {
     }
 
     /// The parameters: trunk, mean head, log-std head.
-    pub fn params(&self) -> Vec<&Mat> {
+    pub fn params(&self) -> Vec<Mat> {
         let mut p = self.trunk.params();
         p.extend(self.mean.params());
         if let Some(l) = &self.log_std {

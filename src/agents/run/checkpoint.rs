@@ -535,7 +535,7 @@ fn read_params(engine: &Engine, file: &mut TensorFile) -> Result<Vec<Vec<f32>>, 
     let shapes: Vec<(String, usize)> = engine
         .named_params()
         .into_iter()
-        .map(|(name, t): (String, &Mat)| {
+        .map(|(name, t): (String, Mat)| {
             let (r, c) = *t.shape();
             (name, r * c)
         })
