@@ -316,9 +316,9 @@ struct BackwardPass<'a> {
 /// kernels compute `G_l W_l^T` and `W_l` has at least [`MIN_TRANSPOSED`] elements: for
 /// every layer but the first, and for the first where the input gets a gradient.
 /// `at[i][l]` is where member `i`'s `W_l^T` starts in `buf`, its rows
-/// `transposed_stride(d_l)` apart. Which are written depends on the networks' sizes and
-/// the kernels alone, and the copy changes no product's bits, so neither does the
-/// thread count.
+/// `transposed_stride(d_l)` apart. Which are written depends on the networks' sizes,
+/// the kernels and whether the input gets a gradient, never on the thread count, and
+/// the copy changes no product's bits.
 struct TransposedWeights {
     buf: Pooled,
     at: Vec<Vec<Option<usize>>>,
@@ -340,8 +340,9 @@ impl TransposedWeights {
                             && (l > 0 || x_grad)
                             && k * m >= MIN_TRANSPOSED;
                         wanted.then(|| {
+                            let start = len;
                             len += m * transposed_stride(k);
-                            len - m * transposed_stride(k)
+                            start
                         })
                     })
                     .collect()

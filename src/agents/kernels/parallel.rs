@@ -109,9 +109,9 @@ pub(crate) fn run_blocks<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
 }
 
 /// Runs `f` on one of the pool's threads (here, if this is one, or if the passes run
-/// on one thread), with this thread's choice of kernels: each pass's blocks then start
-/// on a thread of the pool, which works through its own block at once, instead of on
-/// a thread that waits for two others to wake.
+/// on one thread), with this thread's choice of kernels, the pool's other threads kept
+/// awake for it ([`keeping_awake`]): each pass's blocks then start on threads of the
+/// pool that take them at once, instead of on a thread that waits for others to wake.
 pub(crate) fn on_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if product_threads() == 1 {
         return f();
@@ -239,8 +239,9 @@ mod tests {
 
     /// Whatever the row blocks (of at least [`MIN_BLOCK_ROWS`] rows), a product's bits
     /// are the whole product's, on both kernels, with and without accumulation, `A`
-    /// row-major or transposed, `B` row-major with rows `n` or more apart, when `B` has at least [`MIN_SPLIT_COLS`] columns. This
-    /// is what lets the split follow the thread count.
+    /// row-major or transposed, `B` row-major with its rows `n` or more apart, when `B`
+    /// has at least [`MIN_SPLIT_COLS`] columns. This is what lets the split follow the
+    /// thread count.
     #[test]
     fn a_product_split_by_rows_has_the_whole_products_bits() {
         let mut rng = ChaCha8Rng::seed_from_u64(11);
