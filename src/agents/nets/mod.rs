@@ -106,7 +106,7 @@ impl Mlp {
 
     /// The tensors, whatever their data (for their ids and shapes).
     fn lock(&self) -> MutexGuard<'_, Tensors> {
-        // A reader that panicked left the tensors whole: each is written in one call.
+        // Whole after a reader's panic, as in `unlocked`.
         self.tensors
             .lock()
             .unwrap_or_else(|poisoned| poisoned.into_inner())
@@ -115,25 +115,14 @@ impl Mlp {
     /// The tensors, their data written first where they lag the values.
     fn current(&self) -> MutexGuard<'_, Tensors> {
         let mut t = self.lock();
-        if t.behind {
-            let values = self.values.as_ref().expect("values ahead of the tensors");
-            write(&mut t, values);
-        }
+        t.catch_up(&self.values);
         t
     }
 
     /// [`Mlp::current`] through `&mut`, without locking.
     fn current_mut(&mut self) -> &mut Tensors {
-        let t = self
-            .tensors
-            .get_mut()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
-        if t.behind {
-            write(
-                t,
-                self.values.as_ref().expect("values ahead of the tensors"),
-            );
-        }
+        let t = unlocked(&mut self.tensors);
+        t.catch_up(&self.values);
         t
     }
 
@@ -147,11 +136,7 @@ impl Mlp {
     pub fn layers_mut(&mut self) -> &mut [(Mat, Mat)] {
         self.current_mut();
         self.values = None;
-        &mut self
-            .tensors
-            .get_mut()
-            .expect("not poisoned: just used")
-            .layers
+        &mut unlocked(&mut self.tensors).layers
     }
 
     /// Every parameter's values in the order of [`Mlp::params`]: shared, without a
@@ -181,10 +166,7 @@ impl Mlp {
     ) -> Result<(), CpuError> {
         self.values_mut();
         let values = self.values.as_mut().expect("just built");
-        let tensors = self
-            .tensors
-            .get_mut()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        let tensors = unlocked(&mut self.tensors);
         tensors.behind = true;
         let keys = tensors.layers.iter().flat_map(|(w, b)| [w, b]);
         for (j, (t, v)) in keys.zip(values.iter_mut()).enumerate() {
@@ -224,10 +206,7 @@ impl Mlp {
 
     /// The values were updated in place: the tensors are written when next read.
     fn leave_tensors_behind(&mut self) {
-        let tensors = self.tensors.get_mut();
-        tensors
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
-            .behind = true;
+        unlocked(&mut self.tensors).behind = true;
     }
 
     fn relu_after(&self, i: usize) -> bool {
@@ -400,13 +379,27 @@ elementwise_simd! {
     }
 }
 
-/// `t`'s tensors take `values` (in the order of [`Mlp::params`]).
-fn write(t: &mut Tensors, values: &[Arc<Vec<f32>>]) {
-    let tensors = t.layers.iter_mut().flat_map(|(w, b)| [w, b]);
-    for (t, v) in tensors.zip(values) {
-        t.copy_from(v);
+impl Tensors {
+    /// Where the data lag `values` (in the order of [`Mlp::params`]), the tensors take
+    /// them.
+    fn catch_up(&mut self, values: &Option<Vec<Arc<Vec<f32>>>>) {
+        if !self.behind {
+            return;
+        }
+        let values = values.as_ref().expect("values ahead of the tensors");
+        let tensors = self.layers.iter_mut().flat_map(|(w, b)| [w, b]);
+        for (t, v) in tensors.zip(values) {
+            t.copy_from(v);
+        }
+        self.behind = false;
     }
-    t.behind = false;
+}
+
+/// The tensors behind `lock`, through `&mut` (no locking). A reader that panicked left
+/// them whole: each tensor is written in one call, and `behind` cleared after the last.
+fn unlocked(lock: &mut Mutex<Tensors>) -> &mut Tensors {
+    lock.get_mut()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// Whether every entry of every parameter is finite.
