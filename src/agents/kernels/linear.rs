@@ -12,7 +12,9 @@
 //! ```
 //!
 //! and each product goes to `gemm` 0.19 with its `x86-v4` (AVX-512) kernels, picked at
-//! run time by CPU detection. Gradients nobody reads are skipped: `dW` and `db` when the
+//! run time by CPU detection, or, where the CPU has AVX-512 and the right operand is
+//! row-major and at most 512 x 512, to the tile that reads it unpacked (`unpacked`),
+//! with `gemm`'s bits. Gradients nobody reads are skipped: `dW` and `db` when the
 //! parameters are frozen (the actor's pass through a critic), `dX` when the caller says
 //! the input needs none (a network's own input). dfdx 0.13 lends no slice of a tensor's
 //! data, so `X` is copied out once per op into a pooled buffer, and so are `W` and `b`
@@ -36,6 +38,8 @@ use crate::agents::kernels::parallel::{
     ranges, row_blocks, row_ranges, run_blocks, split_rows, MIN_SPLIT_COLS,
 };
 use crate::agents::kernels::simd::elementwise_simd;
+#[cfg(target_arch = "x86_64")]
+use crate::agents::kernels::unpacked::{self, Strided};
 use crate::agents::tensor::Mat;
 use dfdx::prelude::*;
 use std::ops::Range;
@@ -159,6 +163,25 @@ unsafe fn gemm_raw(
             )
         };
     }
+    #[cfg(target_arch = "x86_64")]
+    if kernels == Kernels::Fast && reads_unpacked((m, k, n), b) {
+        let a = Strided {
+            ptr: a.data.as_ptr(),
+            strides: a.strides,
+        };
+        // SAFETY: the CPU has the tile (checked by reads_unpacked); the assert keeps
+        // every index the strides reach inside the operands; the caller vouches for dst.
+        unsafe {
+            unpacked::product(
+                (m, k, n),
+                a,
+                (b.data.as_ptr(), b.strides.0),
+                (dst, dst_rs),
+                accumulate,
+            )
+        };
+        return;
+    }
     // SAFETY: the assert keeps every index the strides reach inside the operands; the
     // caller vouches for dst.
     unsafe {
@@ -172,6 +195,28 @@ unsafe fn gemm_raw(
             }
         }
     }
+}
+
+/// Most elements of a right operand that [`Kernels::Fast`] reads unpacked: 512 x 512,
+/// 1 MB, which a core's L2 holds on the CPUs with AVX-512 measured. Larger products go
+/// to `gemm`, whose blocking for the caches and own threads pay there (the ceiling's
+/// 1024 x 1024 among them).
+#[cfg(target_arch = "x86_64")]
+const MAX_UNPACKED: usize = 1 << 18;
+
+/// Whether [`Kernels::Fast`] computes `(m x k) (k x n)` with `b` unpacked
+/// ([`unpacked`]): where the CPU has its tile, `b` is row-major and at most
+/// [`MAX_UNPACKED`] elements, and the product at least [`unpacked::MIN_COLS`] columns
+/// wide. It hangs on the shapes alone, never on the threads, so that one thread and
+/// many sum every element alike.
+#[cfg(target_arch = "x86_64")]
+fn reads_unpacked((m, k, n): (usize, usize, usize), b: View) -> bool {
+    m > 0
+        && k > 0
+        && n >= unpacked::MIN_COLS
+        && k * n <= MAX_UNPACKED
+        && b.strides.1 == 1
+        && unpacked::available()
 }
 
 /// Most buffers [`POOL`] keeps (a step of the paper's networks holds about 40 at once).

@@ -1,0 +1,360 @@
+//! Products whose right operand is read where it lies, row by row, instead of packed.
+//!
+//! `gemm` copies its right operand into panels before every product. In a pass split by
+//! row blocks each block does that copy again for the same operand, and on one thread
+//! the copy of a 512 x 512 `W` is about a tenth of a 128-row block's product. Here the
+//! register tile is `ROWS` rows of the output by up to [`COLS`] columns: for each `k` it
+//! loads the tile's columns of row `k` of `B` (contiguous, row-major) and multiplies
+//! them by `A[i, k]`, broadcast. No copy is made, so blocks share `B` in the cache.
+//!
+//! Each output element is summed the way a sequential loop sums it:
+//!
+//! ```text
+//! acc = 0;  for k in 0..K { acc = fma(A[i, k], B[k, j], acc) };  C[i, j] = [C[i, j] +] acc
+//! ```
+//!
+//! whatever the tile, the block or the thread, so its bits are those of
+//! `f32::mul_add` in a plain loop (tested below). They are also `gemm` 0.19's for a
+//! reduction of at most 512 (the engine's hidden widths and batches): `gemm` cuts the
+//! reduction into stretches of at least 512 and sums each stretch as above (tested
+//! below at the engine's shapes), except that into a single row it adds each product
+//! to `C` in turn. Only AVX-512F has the tile; [`available`] says
+//! whether this CPU has it.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+/// Lanes of one vector of the tile.
+const LANES: usize = 16;
+
+/// Vectors across a tile: the tile's [`COLS`] columns.
+const VECTORS: usize = 4;
+
+/// Most columns of one register tile.
+pub(crate) const COLS: usize = LANES * VECTORS;
+
+/// Most rows of one register tile: `ROWS x VECTORS` accumulators, `VECTORS` loads of
+/// `B` and one broadcast fit AVX-512's 32 registers.
+const ROWS: usize = 6;
+
+/// Fewest output columns worth the tile: a narrower product would leave most of its
+/// vector lanes idle, and `gemm` has kernels for it.
+pub(crate) const MIN_COLS: usize = LANES;
+
+/// Whether this CPU runs [`product`] (AVX-512F).
+pub(crate) fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// A matrix operand as a pointer and `(row, column)` element strides.
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Strided {
+    pub(crate) ptr: *const f32,
+    pub(crate) strides: (usize, usize),
+}
+
+/// `C (m x n) = [C +] A (m x k) B (k x n)`, `B` row-major with rows `b_rs` apart, `C`'s
+/// rows `c_rs` apart, every element summed as in the module doc.
+///
+/// # Safety
+/// [`available`] must hold; `a` and `b` must be readable at every element their strides
+/// reach for these sizes, and `c` writable (readable too, when `accumulate`) at every
+/// element of an `m x n` matrix whose rows are `c_rs` apart, aliasing neither.
+#[cfg(target_arch = "x86_64")]
+pub(crate) unsafe fn product(
+    (m, k, n): (usize, usize, usize),
+    a: Strided,
+    (b, b_rs): (*const f32, usize),
+    (c, c_rs): (*mut f32, usize),
+    accumulate: bool,
+) {
+    debug_assert!(available());
+    let mut j = 0;
+    while j < n {
+        let cols = COLS.min(n - j);
+        let mut i = 0;
+        while i < m {
+            let rows = ROWS.min(m - i);
+            let t = Tile {
+                a: a.ptr.add(i * a.strides.0),
+                a_strides: a.strides,
+                b: b.add(j),
+                b_rs,
+                k,
+                c: c.add(i * c_rs + j),
+                c_rs,
+                accumulate,
+            };
+            // SAFETY (each arm): the tile's rows i..i + rows and columns j..j + cols lie
+            // inside the m x n product, so every element it touches is one the caller
+            // vouches for; the CPU has AVX-512F.
+            match (rows, cols.div_ceil(LANES)) {
+                (6, 4) => t.run::<6, 4>(cols),
+                (6, 3) => t.run::<6, 3>(cols),
+                (6, 2) => t.run::<6, 2>(cols),
+                (6, _) => t.run::<6, 1>(cols),
+                (5, 4) => t.run::<5, 4>(cols),
+                (5, 3) => t.run::<5, 3>(cols),
+                (5, 2) => t.run::<5, 2>(cols),
+                (5, _) => t.run::<5, 1>(cols),
+                (4, 4) => t.run::<4, 4>(cols),
+                (4, 3) => t.run::<4, 3>(cols),
+                (4, 2) => t.run::<4, 2>(cols),
+                (4, _) => t.run::<4, 1>(cols),
+                (3, 4) => t.run::<3, 4>(cols),
+                (3, 3) => t.run::<3, 3>(cols),
+                (3, 2) => t.run::<3, 2>(cols),
+                (3, _) => t.run::<3, 1>(cols),
+                (2, 4) => t.run::<2, 4>(cols),
+                (2, 3) => t.run::<2, 3>(cols),
+                (2, 2) => t.run::<2, 2>(cols),
+                (2, _) => t.run::<2, 1>(cols),
+                (_, 4) => t.run::<1, 4>(cols),
+                (_, 3) => t.run::<1, 3>(cols),
+                (_, 2) => t.run::<1, 2>(cols),
+                (_, _) => t.run::<1, 1>(cols),
+            }
+            i += rows;
+        }
+        j += cols;
+    }
+}
+
+/// One register tile of [`product`]: its corner of `A`, `B` and `C`.
+#[cfg(target_arch = "x86_64")]
+struct Tile {
+    a: *const f32,
+    a_strides: (usize, usize),
+    b: *const f32,
+    b_rs: usize,
+    k: usize,
+    c: *mut f32,
+    c_rs: usize,
+    accumulate: bool,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Tile {
+    /// The tile's `R` rows and `cols` columns (`V` vectors, the last masked to what is
+    /// left of `cols`).
+    ///
+    /// # Safety
+    /// As [`product`]'s, for this tile's rows and columns.
+    #[target_feature(enable = "avx512f")]
+    unsafe fn run<const R: usize, const V: usize>(&self, cols: usize) {
+        debug_assert!(cols > (V - 1) * LANES && cols <= V * LANES);
+        // Lanes of the last vector inside the tile; masked lanes are neither read nor
+        // written (AVX-512 masked loads and stores suppress their faults).
+        let tail = cols - (V - 1) * LANES;
+        let last: __mmask16 = if tail == LANES { !0 } else { (1 << tail) - 1 };
+        let mask = |v: usize| if v + 1 == V { last } else { !0 };
+        let (a_rs, a_cs) = self.a_strides;
+        let mut acc = [[_mm512_setzero_ps(); V]; R];
+        for kk in 0..self.k {
+            let row = self.b.add(kk * self.b_rs);
+            let b: [__m512; V] =
+                std::array::from_fn(|v| _mm512_maskz_loadu_ps(mask(v), row.add(v * LANES)));
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let a = _mm512_set1_ps(*self.a.add(r * a_rs + kk * a_cs));
+                for (acc, b) in acc.iter_mut().zip(&b) {
+                    *acc = _mm512_fmadd_ps(a, *b, *acc);
+                }
+            }
+        }
+        for (r, acc) in acc.iter().enumerate() {
+            let c = self.c.add(r * self.c_rs);
+            for (v, acc) in acc.iter().enumerate() {
+                let (at, m) = (c.add(v * LANES), mask(v));
+                let sum = if self.accumulate {
+                    _mm512_add_ps(_mm512_maskz_loadu_ps(m, at), *acc)
+                } else {
+                    *acc
+                };
+                _mm512_mask_storeu_ps(at, m, sum);
+            }
+        }
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The module doc's loop, element by element.
+    fn plain_loop(
+        (m, k, n): (usize, usize, usize),
+        a: &[f32],
+        (a_rs, a_cs): (usize, usize),
+        (b, b_rs): (&[f32], usize),
+        c: &mut [f32],
+        accumulate: bool,
+    ) {
+        for i in 0..m {
+            for j in 0..n {
+                let mut acc = 0.0f32;
+                for kk in 0..k {
+                    acc = a[i * a_rs + kk * a_cs].mul_add(b[kk * b_rs + j], acc);
+                }
+                let at = &mut c[i * n + j];
+                *at = if accumulate { *at + acc } else { acc };
+            }
+        }
+    }
+
+    fn values(len: usize, seed: u32) -> Vec<f32> {
+        // Small integers over powers of two: products and sums round in every place.
+        (0..len as u32)
+            .map(|i| ((i.wrapping_mul(2_654_435_761) ^ seed) % 2001) as f32 / 1024.0 - 0.97)
+            .collect()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Every tile shape, ragged edges, both layouts of `A`, a padded `B` and
+        /// accumulation: the same bits as the plain loop.
+        #[test]
+        fn every_element_has_the_plain_loops_bits(
+            m in 1usize..40,
+            k in 1usize..80,
+            n in 1usize..150,
+            pad in 0usize..20,
+            a_transposed: bool,
+            accumulate: bool,
+            seed: u32,
+        ) {
+            if !available() {
+                // The engine runs `gemm` on this CPU instead; nothing here to check.
+                return Ok(());
+            }
+            let a = values(m * k, seed);
+            let a_strides = if a_transposed { (1, m) } else { (k, 1) };
+            let b_rs = n + pad;
+            let b = values(k * b_rs, seed ^ 0x5555);
+            let start = values(m * n, seed ^ 0xAAAA);
+            let mut want = start.clone();
+            plain_loop((m, k, n), &a, a_strides, (&b, b_rs), &mut want, accumulate);
+            let mut got = start;
+            let a = Strided { ptr: a.as_ptr(), strides: a_strides };
+            // SAFETY: the CPU has AVX-512F (assumed above); the operands hold m x k, k x
+            // b_rs and m x n elements, as the strides reach.
+            unsafe { product((m, k, n), a, (b.as_ptr(), b_rs), (got.as_mut_ptr(), n), accumulate) };
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits(&got), bits(&want));
+        }
+    }
+
+    /// `gemm` 0.19 on one thread: `c = [c +] a b`, `a` with the given strides, `b`
+    /// row-major with rows `b_rs` apart.
+    fn gemm_0_19(
+        (m, k, n): (usize, usize, usize),
+        a: &[f32],
+        (a_rs, a_cs): (usize, usize),
+        (b, b_rs): (&[f32], usize),
+        c: &mut [f32],
+        accumulate: bool,
+    ) {
+        let beta = if accumulate { 1.0 } else { 0.0 };
+        // SAFETY: the operands hold what the sizes and strides reach.
+        unsafe {
+            gemm19::gemm(
+                m,
+                n,
+                k,
+                c.as_mut_ptr(),
+                1,
+                n as isize,
+                accumulate,
+                a.as_ptr(),
+                a_cs as isize,
+                a_rs as isize,
+                b.as_ptr(),
+                1,
+                b_rs as isize,
+                beta,
+                1.0,
+                false,
+                false,
+                false,
+                gemm19::Parallelism::None,
+            )
+        }
+    }
+
+    /// The engine's products (Hopper's and Humanoid's inputs, hidden widths 256 and
+    /// 512, batches 256 and 512, row blocks, the acting row, `dW = X^T G`'s transposed
+    /// left operand), and ragged rows: `gemm` 0.19's bits.
+    #[test]
+    fn the_engines_products_have_gemm_0_19s_bits() {
+        if !available() {
+            // The engine runs `gemm` on this CPU instead; nothing here to check.
+            return;
+        }
+        let shapes = [
+            (256, 14, 512, false),
+            (128, 14, 512, false),
+            (1, 11, 256, false),
+            (2, 11, 256, false),
+            (3, 64, 256, false),
+            (5, 64, 256, false),
+            (7, 64, 256, true),
+            (256, 512, 512, false),
+            (128, 512, 512, false),
+            (256, 256, 256, false),
+            (100, 376, 256, false),
+            (512, 256, 512, true),
+            (256, 512, 512, true),
+            (14, 256, 512, true),
+            (512, 512, 256, true),
+        ];
+        for (seed, (m, k, n, a_transposed)) in shapes.into_iter().enumerate() {
+            for accumulate in [false, true] {
+                if m == 1 && accumulate {
+                    // Into one row `gemm` adds product by product, the tile the sum
+                    // once (the module doc): only a network of one input accumulates
+                    // into one row, and it does so alike on any thread count.
+                    continue;
+                }
+                let a = values(m * k, seed as u32);
+                let a_strides = if a_transposed { (1, m) } else { (k, 1) };
+                let b = values(k * n, seed as u32 ^ 0x5555);
+                let start = values(m * n, seed as u32 ^ 0xAAAA);
+                let mut want = start.clone();
+                gemm_0_19((m, k, n), &a, a_strides, (&b, n), &mut want, accumulate);
+                let mut got = start;
+                let a = Strided {
+                    ptr: a.as_ptr(),
+                    strides: a_strides,
+                };
+                // SAFETY: the CPU has AVX-512F (checked above); the operands hold what
+                // the sizes and strides reach.
+                unsafe {
+                    product(
+                        (m, k, n),
+                        a,
+                        (b.as_ptr(), n),
+                        (got.as_mut_ptr(), n),
+                        accumulate,
+                    )
+                };
+                let same = got
+                    .iter()
+                    .zip(&want)
+                    .all(|(g, w)| g.to_bits() == w.to_bits());
+                assert!(
+                    same,
+                    "{m}x{k}x{n}, A transposed {a_transposed}, accumulate {accumulate}"
+                );
+            }
+        }
+    }
+}
