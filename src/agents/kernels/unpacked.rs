@@ -96,31 +96,13 @@ pub(crate) unsafe fn product(
             // SAFETY (each arm): the tile's rows i..i + rows and columns j..j + cols lie
             // inside the m x n product, so every element it touches is one the caller
             // vouches for; the CPU has AVX-512F.
-            match (rows, cols.div_ceil(LANES)) {
-                (6, 4) => t.run::<6, 4>(cols),
-                (6, 3) => t.run::<6, 3>(cols),
-                (6, 2) => t.run::<6, 2>(cols),
-                (6, _) => t.run::<6, 1>(cols),
-                (5, 4) => t.run::<5, 4>(cols),
-                (5, 3) => t.run::<5, 3>(cols),
-                (5, 2) => t.run::<5, 2>(cols),
-                (5, _) => t.run::<5, 1>(cols),
-                (4, 4) => t.run::<4, 4>(cols),
-                (4, 3) => t.run::<4, 3>(cols),
-                (4, 2) => t.run::<4, 2>(cols),
-                (4, _) => t.run::<4, 1>(cols),
-                (3, 4) => t.run::<3, 4>(cols),
-                (3, 3) => t.run::<3, 3>(cols),
-                (3, 2) => t.run::<3, 2>(cols),
-                (3, _) => t.run::<3, 1>(cols),
-                (2, 4) => t.run::<2, 4>(cols),
-                (2, 3) => t.run::<2, 3>(cols),
-                (2, 2) => t.run::<2, 2>(cols),
-                (2, _) => t.run::<2, 1>(cols),
-                (_, 4) => t.run::<1, 4>(cols),
-                (_, 3) => t.run::<1, 3>(cols),
-                (_, 2) => t.run::<1, 2>(cols),
-                (_, _) => t.run::<1, 1>(cols),
+            match rows {
+                6 => t.rows::<6>(cols),
+                5 => t.rows::<5>(cols),
+                4 => t.rows::<4>(cols),
+                3 => t.rows::<3>(cols),
+                2 => t.rows::<2>(cols),
+                _ => t.rows::<1>(cols),
             }
             i += rows;
         }
@@ -143,6 +125,22 @@ struct Tile {
 
 #[cfg(target_arch = "x86_64")]
 impl Tile {
+    /// The tile's `R` rows and `cols` columns, in as many vectors as `cols` needs.
+    ///
+    /// # Safety
+    /// As [`product`]'s, for this tile's rows and columns.
+    unsafe fn rows<const R: usize>(&self, cols: usize) {
+        // SAFETY: as the caller's.
+        unsafe {
+            match cols.div_ceil(LANES) {
+                4 => self.run::<R, 4>(cols),
+                3 => self.run::<R, 3>(cols),
+                2 => self.run::<R, 2>(cols),
+                _ => self.run::<R, 1>(cols),
+            }
+        }
+    }
+
     /// The tile's `R` rows and `cols` columns (`V` vectors, the last masked to what is
     /// left of `cols`).
     ///
@@ -189,32 +187,111 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// The module doc's loop, element by element.
-    fn plain_loop(
-        (m, k, n): (usize, usize, usize),
-        a: &[f32],
-        (a_rs, a_cs): (usize, usize),
-        (b, b_rs): (&[f32], usize),
-        c: &mut [f32],
+    /// One product to compute three ways: `C (m x n) = [start +] A B`, `A` row-major or
+    /// transposed, `B` row-major with rows `b_rs` apart.
+    struct Case {
+        shape: (usize, usize, usize),
+        a: Vec<f32>,
+        a_strides: (usize, usize),
+        b: Vec<f32>,
+        b_rs: usize,
+        start: Vec<f32>,
         accumulate: bool,
-    ) {
-        for i in 0..m {
-            for j in 0..n {
-                let mut acc = 0.0f32;
-                for kk in 0..k {
-                    acc = a[i * a_rs + kk * a_cs].mul_add(b[kk * b_rs + j], acc);
-                }
-                let at = &mut c[i * n + j];
-                *at = if accumulate { *at + acc } else { acc };
+    }
+
+    impl Case {
+        fn new(
+            (m, k, n): (usize, usize, usize),
+            (a_transposed, pad): (bool, usize),
+            accumulate: bool,
+            seed: u32,
+        ) -> Case {
+            // Small integers over powers of two: products and sums round in every place.
+            let values = |len: usize, seed: u32| -> Vec<f32> {
+                (0..len as u32)
+                    .map(|i| ((i.wrapping_mul(2_654_435_761) ^ seed) % 2001) as f32 / 1024.0 - 0.97)
+                    .collect()
+            };
+            let b_rs = n + pad;
+            Case {
+                shape: (m, k, n),
+                a: values(m * k, seed),
+                a_strides: if a_transposed { (1, m) } else { (k, 1) },
+                b: values(k * b_rs, seed ^ 0x5555),
+                b_rs,
+                start: values(m * n, seed ^ 0xAAAA),
+                accumulate,
             }
+        }
+
+        /// The module doc's loop, element by element.
+        fn plain_loop(&self) -> Vec<u32> {
+            let ((m, k, n), (a_rs, a_cs)) = (self.shape, self.a_strides);
+            let mut c = self.start.clone();
+            for i in 0..m {
+                for j in 0..n {
+                    let mut acc = 0.0f32;
+                    for kk in 0..k {
+                        acc = self.a[i * a_rs + kk * a_cs].mul_add(self.b[kk * self.b_rs + j], acc);
+                    }
+                    let at = &mut c[i * n + j];
+                    *at = if self.accumulate { *at + acc } else { acc };
+                }
+            }
+            bits(&c)
+        }
+
+        /// `gemm` 0.19 on one thread.
+        fn gemm_0_19(&self) -> Vec<u32> {
+            let ((m, k, n), (a_rs, a_cs)) = (self.shape, self.a_strides);
+            let mut c = self.start.clone();
+            let beta = if self.accumulate { 1.0 } else { 0.0 };
+            // SAFETY: the operands hold what the sizes and strides reach.
+            unsafe {
+                gemm19::gemm(
+                    m,
+                    n,
+                    k,
+                    c.as_mut_ptr(),
+                    1,
+                    n as isize,
+                    self.accumulate,
+                    self.a.as_ptr(),
+                    a_cs as isize,
+                    a_rs as isize,
+                    self.b.as_ptr(),
+                    1,
+                    self.b_rs as isize,
+                    beta,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    gemm19::Parallelism::None,
+                )
+            }
+            bits(&c)
+        }
+
+        /// [`product`]; the CPU must have AVX-512F.
+        fn tile(&self) -> Vec<u32> {
+            let mut c = self.start.clone();
+            let a = Strided {
+                ptr: self.a.as_ptr(),
+                strides: self.a_strides,
+            };
+            let b = (self.b.as_ptr(), self.b_rs);
+            let dst = (c.as_mut_ptr(), self.shape.2);
+            assert!(available());
+            // SAFETY: the CPU has AVX-512F (asserted); the operands hold m x k, k x b_rs
+            // and m x n elements, as the strides reach.
+            unsafe { product(self.shape, a, b, dst, self.accumulate) };
+            bits(&c)
         }
     }
 
-    fn values(len: usize, seed: u32) -> Vec<f32> {
-        // Small integers over powers of two: products and sums round in every place.
-        (0..len as u32)
-            .map(|i| ((i.wrapping_mul(2_654_435_761) ^ seed) % 2001) as f32 / 1024.0 - 0.97)
-            .collect()
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
     }
 
     proptest! {
@@ -236,57 +313,8 @@ mod tests {
                 // The engine runs `gemm` on this CPU instead; nothing here to check.
                 return Ok(());
             }
-            let a = values(m * k, seed);
-            let a_strides = if a_transposed { (1, m) } else { (k, 1) };
-            let b_rs = n + pad;
-            let b = values(k * b_rs, seed ^ 0x5555);
-            let start = values(m * n, seed ^ 0xAAAA);
-            let mut want = start.clone();
-            plain_loop((m, k, n), &a, a_strides, (&b, b_rs), &mut want, accumulate);
-            let mut got = start;
-            let a = Strided { ptr: a.as_ptr(), strides: a_strides };
-            // SAFETY: the CPU has AVX-512F (assumed above); the operands hold m x k, k x
-            // b_rs and m x n elements, as the strides reach.
-            unsafe { product((m, k, n), a, (b.as_ptr(), b_rs), (got.as_mut_ptr(), n), accumulate) };
-            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            prop_assert_eq!(bits(&got), bits(&want));
-        }
-    }
-
-    /// `gemm` 0.19 on one thread: `c = [c +] a b`, `a` with the given strides, `b`
-    /// row-major with rows `b_rs` apart.
-    fn gemm_0_19(
-        (m, k, n): (usize, usize, usize),
-        a: &[f32],
-        (a_rs, a_cs): (usize, usize),
-        (b, b_rs): (&[f32], usize),
-        c: &mut [f32],
-        accumulate: bool,
-    ) {
-        let beta = if accumulate { 1.0 } else { 0.0 };
-        // SAFETY: the operands hold what the sizes and strides reach.
-        unsafe {
-            gemm19::gemm(
-                m,
-                n,
-                k,
-                c.as_mut_ptr(),
-                1,
-                n as isize,
-                accumulate,
-                a.as_ptr(),
-                a_cs as isize,
-                a_rs as isize,
-                b.as_ptr(),
-                1,
-                b_rs as isize,
-                beta,
-                1.0,
-                false,
-                false,
-                false,
-                gemm19::Parallelism::None,
-            )
+            let case = Case::new((m, k, n), (a_transposed, pad), accumulate, seed);
+            prop_assert_eq!(case.tile(), case.plain_loop());
         }
     }
 
@@ -324,36 +352,10 @@ mod tests {
                     // into one row, and it does so alike on any thread count.
                     continue;
                 }
-                let a = values(m * k, seed as u32);
-                let a_strides = if a_transposed { (1, m) } else { (k, 1) };
-                let b = values(k * n, seed as u32 ^ 0x5555);
-                let start = values(m * n, seed as u32 ^ 0xAAAA);
-                let mut want = start.clone();
-                gemm_0_19((m, k, n), &a, a_strides, (&b, n), &mut want, accumulate);
-                let mut got = start;
-                let a = Strided {
-                    ptr: a.as_ptr(),
-                    strides: a_strides,
-                };
-                // SAFETY: the CPU has AVX-512F (checked above); the operands hold what
-                // the sizes and strides reach.
-                unsafe {
-                    product(
-                        (m, k, n),
-                        a,
-                        (b.as_ptr(), n),
-                        (got.as_mut_ptr(), n),
-                        accumulate,
-                    )
-                };
-                let same = got
-                    .iter()
-                    .zip(&want)
-                    .all(|(g, w)| g.to_bits() == w.to_bits());
-                assert!(
-                    same,
-                    "{m}x{k}x{n}, A transposed {a_transposed}, accumulate {accumulate}"
-                );
+                let case = Case::new((m, k, n), (a_transposed, 0), accumulate, seed as u32);
+                let what =
+                    format!("{m}x{k}x{n}, A transposed {a_transposed}, accumulate {accumulate}");
+                assert!(case.tile() == case.gemm_0_19(), "{what}");
             }
         }
     }
