@@ -7,10 +7,10 @@
 //! contiguous rows and runs the same microkernels over them: the same sums in the same
 //! order (the bits are tested below), in about 0.75 of the time whole and 0.63 in
 //! 128-row blocks (gemm 0.19's AVX-512 kernels, Zen 5). Where the CPU has AVX-512, the
-//! copy is what the unpacked tile reads (`unpacked`), again with the same bits. The copy's rows are [`PAD`]
-//! elements longer than `W`'s row count, because rows a power of two apart (2 KB for 512
-//! floats) fall in the same few cache sets, which makes writing them several times
-//! slower.
+//! copy is what the unpacked tile reads (`unpacked`), again with the same bits. The
+//! copy's rows are [`PAD`] elements longer than `W`'s row count, because rows a power of
+//! two apart (2 KB for 512 floats) fall in the same few cache sets, which makes writing
+//! them several times slower.
 
 use std::ops::Range;
 

@@ -1,8 +1,8 @@
 //! Products whose right operand is read where it lies, row by row, instead of packed.
 //!
 //! `gemm` copies its right operand into panels before every product. In a pass split by
-//! row blocks each block does that copy again for the same operand, and on one thread
-//! the copy of a 512 x 512 `W` is about a tenth of a 128-row block's product. Here the
+//! row blocks each block does that copy again for the same operand: for a 512 x 512 `W`
+//! about 0.02 ms of a 128-row block's 0.29 (gemm 0.19, Zen 5). Here the
 //! register tile is `ROWS` rows of the output by up to [`COLS`] columns: for each `k` it
 //! loads the tile's columns of row `k` of `B` (contiguous, row-major) and multiplies
 //! them by `A[i, k]`, broadcast. No copy is made, so blocks share `B` in the cache.
@@ -18,8 +18,11 @@
 //! reduction of at most 512 (the engine's hidden widths and batches): `gemm` cuts the
 //! reduction into stretches of at least 512 and sums each stretch as above (tested
 //! below at the engine's shapes), except that into a single row it adds each product
-//! to `C` in turn. Only AVX-512F has the tile; [`available`] says
-//! whether this CPU has it.
+//! to `C` in turn. Only AVX-512F has the tile; [`available`] says whether this CPU has
+//! it.
+
+// Off x86-64 nothing calls the tile; only its sizes and `available` remain.
+#![cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
