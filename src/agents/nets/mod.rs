@@ -363,6 +363,18 @@ pub fn ensemble_forward(nets: &[&Mlp], x: Mat) -> Mat {
     ensemble(nets, x, Mat::clone, false)
 }
 
+/// Networks of the same sizes on one input `x` that carries a tape (the actor's heads on
+/// its trunk), side by side, as one op: their parameters frozen, `x` getting the
+/// gradient of both.
+pub fn side_by_side<T: Tape<f32, Cpu> + Merge<NoneTape>>(nets: &[&Mlp], x: Mat<T>) -> Mat<T> {
+    ensemble(nets, x, Mat::clone, true)
+}
+
+/// [`side_by_side`] with every network's parameters traced (the actor's step).
+pub fn side_by_side_traced(nets: &[&Mlp], x: Traced) -> Traced {
+    ensemble(nets, x, |p| p.trace(Gradients::leaky()), true)
+}
+
 /// [`ensemble_forward`] with every network's parameters traced (the critics' step):
 /// `backward()` of anything computed from the output yields gradients for each
 /// network's [`Mlp::params`]; the input, a batch of state-action pairs, gets none.

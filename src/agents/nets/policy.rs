@@ -16,7 +16,9 @@
 //! |u|. The deterministic actor outputs `a = bias + scale * tanh(mu(s))`; the Gaussian's
 //! deterministic (evaluation) action is the same expression of its mean.
 
-use crate::agents::nets::Mlp;
+use crate::agents::kernels::context::current_kernels;
+use crate::agents::kernels::linear::Kernels;
+use crate::agents::nets::{side_by_side, side_by_side_traced, Mlp};
 use crate::agents::tensor::{mat, Mat};
 use crate::config::spec::LogStdBound;
 use dfdx::prelude::*;
@@ -35,6 +37,8 @@ pub trait Mode {
     fn run_leaf(mlp: &Mlp, x: Mat) -> Mat<Self::T>;
     /// `mlp` on `x`, which may carry a tape from earlier ops.
     fn run(mlp: &Mlp, x: Mat<Self::T>) -> Mat<Self::T>;
+    /// Networks of the same sizes on `x`, their outputs side by side, as one op.
+    fn run_side_by_side(mlps: &[&Mlp], x: Mat<Self::T>) -> Mat<Self::T>;
 }
 
 /// Parameters frozen, no tape: target values, acting, evaluation.
@@ -50,6 +54,9 @@ impl Mode for Frozen {
     fn run(mlp: &Mlp, x: Mat) -> Mat {
         mlp.forward(x)
     }
+    fn run_side_by_side(mlps: &[&Mlp], x: Mat) -> Mat {
+        side_by_side(mlps, x)
+    }
 }
 
 impl Mode for Train {
@@ -59,6 +66,9 @@ impl Mode for Train {
     }
     fn run(mlp: &Mlp, x: Mat<Self::T>) -> Mat<Self::T> {
         mlp.forward_traced(x)
+    }
+    fn run_side_by_side(mlps: &[&Mlp], x: Mat<Self::T>) -> Mat<Self::T> {
+        side_by_side_traced(mlps, x)
     }
 }
 
@@ -263,8 +273,20 @@ impl Actor {
     fn heads<M: Mode>(&self, obs: Mat) -> (Mat<M::T>, Mat<M::T>) {
         let head = self.log_std.as_ref().expect("a Gaussian actor");
         let h = M::run_leaf(&self.trunk, obs);
-        let mu = M::run(&self.mean, h.retaped::<M::T>());
-        let raw = M::run(head, h);
+        // The reference step runs dfdx's own ops head by head. The fused kernels run both
+        // heads as one op, `[mu | raw]` in one pass over `h`: each output column sums as
+        // its head's would, and `h`'s gradient is the same two terms added (the reference
+        // tests hold the two bit for bit).
+        let (mu, raw) = if current_kernels() == Kernels::Dfdx {
+            (M::run(&self.mean, h.retaped::<M::T>()), M::run(head, h))
+        } else {
+            let both = M::run_side_by_side(&[&self.mean, head], h);
+            let d = both.shape().1 / 2;
+            (
+                both.retaped::<M::T>().slice((.., 0..d)),
+                both.slice((.., d..2 * d)),
+            )
+        };
         let log_std = match self.log_std_bound {
             LogStdBound::Squash => {
                 let half_range = 0.5 * (self.log_std_max - self.log_std_min);
