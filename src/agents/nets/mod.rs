@@ -298,6 +298,12 @@ impl Mlp {
             .collect()
     }
 
+    /// The width of the last layer's output.
+    pub fn output_width(&self) -> usize {
+        let last = self.lock().layers.last().map(|(w, _)| w.shape().1);
+        last.expect("an MLP has a layer")
+    }
+
     /// How many parameters [`Mlp::params`] has.
     pub fn param_count(&self) -> usize {
         2 * self.depth

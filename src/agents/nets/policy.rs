@@ -18,6 +18,7 @@
 
 use crate::agents::kernels::context::current_kernels;
 use crate::agents::kernels::linear::Kernels;
+use crate::agents::kernels::parallel::MIN_SPLIT_COLS;
 use crate::agents::nets::{side_by_side, side_by_side_traced, Mlp};
 use crate::agents::tensor::{mat, Mat};
 use crate::config::spec::LogStdBound;
@@ -276,8 +277,10 @@ impl Actor {
         // The reference step runs dfdx's own ops head by head. The fused kernels run both
         // heads as one op, `[mu | raw]` in one pass over `h`: each output column sums as
         // its head's would, and `h`'s gradient is the same two terms added (the reference
-        // tests hold the two bit for bit).
-        let (mu, raw) = if current_kernels() == Kernels::Dfdx {
+        // tests hold the two bit for bit). Heads of one column stay apart: each is a
+        // matrix-vector product, which `gemm` sums in another order than two columns.
+        let apart = self.mean.output_width() < MIN_SPLIT_COLS;
+        let (mu, raw) = if current_kernels() == Kernels::Dfdx || apart {
             (M::run(&self.mean, h.retaped::<M::T>()), M::run(head, h))
         } else {
             let both = M::run_side_by_side(&[&self.mean, head], h);
