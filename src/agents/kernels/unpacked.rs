@@ -40,6 +40,13 @@ pub(crate) const COLS: usize = LANES * VECTORS;
 /// `B` and one broadcast fit AVX-512's 32 registers.
 const ROWS: usize = 6;
 
+/// Most bytes of a block's `A` and two panels of `B` (this one and the next) for which a
+/// product prefetches the next panel while it computes this one: half a core's L2 on the
+/// CPUs with AVX-512 measured. A block of few rows spends too little time on a panel to
+/// hide the misses of the next; for taller ones the prefetched lines would evict rows of
+/// `A` still to be read, and their own time hides the misses.
+const PREFETCH_BUDGET: usize = 512 * 1024;
+
 /// Fewest output columns worth the tile: a narrower product would leave most of its
 /// vector lanes idle, and `gemm` has kernels for it.
 pub(crate) const MIN_COLS: usize = LANES;
@@ -80,13 +87,29 @@ pub(crate) unsafe fn product(
     accumulate: bool,
 ) {
     debug_assert!(available());
+    let prefetch = (m * k + 2 * k * COLS) * std::mem::size_of::<f32>() <= PREFETCH_BUDGET;
+    let strips = m.div_ceil(ROWS);
     let mut j = 0;
     while j < n {
         let cols = COLS.min(n - j);
+        // The next panel's lines, a line per vector per row of `B`, shared out among
+        // this panel's strips of rows.
+        let next_vectors = if prefetch {
+            COLS.min(n - j - cols).div_ceil(LANES)
+        } else {
+            0
+        };
+        let lines = k * next_vectors;
         let mut i = 0;
         while i < m {
             let rows = ROWS.min(m - i);
+            let strip = i / ROWS;
             let t = Tile {
+                next: NextPanel {
+                    b: b.wrapping_add(j + cols),
+                    vectors: next_vectors,
+                    lines: lines * strip / strips..lines * (strip + 1) / strips,
+                },
                 a: a.ptr.add(i * a.strides.0),
                 a_strides: a.strides,
                 b: b.add(j),
@@ -113,9 +136,20 @@ pub(crate) unsafe fn product(
     }
 }
 
-/// One register tile of [`product`]: its corner of `A`, `B` and `C`.
+/// The lines of the next panel of `B` that one tile prefetches: `lines` counts them row
+/// by row, `vectors` to a row, from the panel's first column `b`.
+#[cfg(target_arch = "x86_64")]
+struct NextPanel {
+    b: *const f32,
+    vectors: usize,
+    lines: std::ops::Range<usize>,
+}
+
+/// One register tile of [`product`]: its corner of `A`, `B` and `C`, and its share of
+/// the next panel to prefetch.
 #[cfg(target_arch = "x86_64")]
 struct Tile {
+    next: NextPanel,
     a: *const f32,
     a_strides: (usize, usize),
     b: *const f32,
@@ -159,7 +193,17 @@ impl Tile {
         let mask = |v: usize| if v + 1 == V { last } else { !0 };
         let (a_rs, a_cs) = self.a_strides;
         let mut acc = [[_mm512_setzero_ps(); V]; R];
+        // The share spread evenly over the reduction: `count` lines in `k` steps.
+        let (mut line, count, mut owed) = (self.next.lines.start, self.next.lines.len(), 0);
         for kk in 0..self.k {
+            owed += count;
+            while owed >= self.k {
+                let (r, v) = (line / self.next.vectors, line % self.next.vectors);
+                let at = self.next.b.wrapping_add(r * self.b_rs + v * LANES);
+                // A hint only: it reads nothing and cannot fault.
+                _mm_prefetch::<_MM_HINT_T1>(at.cast());
+                (line, owed) = (line + 1, owed - self.k);
+            }
             let row = self.b.add(kk * self.b_rs);
             let b: [__m512; V] =
                 std::array::from_fn(|v| _mm512_maskz_loadu_ps(mask(v), row.add(v * LANES)));
