@@ -13,12 +13,12 @@
 //! so that the pool's threads are never asked twice.
 
 use super::context::{current_kernels, on_one_thread, product_threads, with_kernels};
-use rayon::prelude::*;
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
 
-/// Fewest elements an element-wise pass hands to one thread: below it, waking a second
-/// thread costs more than the pass.
+/// Fewest elements of one chunk of an element-wise pass (128 KB of `f32`, some
+/// microseconds): below it, handing a chunk to another thread costs more than it saves.
 const MIN_ELEMENTWISE_CHUNK: usize = 1 << 15;
 
 /// Fewest rows of a product given to one block: a block of fewer rows than gemm's
@@ -34,9 +34,10 @@ pub(crate) const MIN_SPLIT_COLS: usize = 2;
 /// waking a second thread costs more than it saves.
 pub(crate) const MIN_BLOCK_WORK: usize = 1 << 19;
 
-/// The chunks an element-wise pass over `len` elements is split into here: one per
-/// thread of the pool (one inside [`on_one_thread`]), none under
-/// [`MIN_ELEMENTWISE_CHUNK`] elements.
+/// The chunks an element-wise pass over `len` elements is split into here: one (inside
+/// [`on_one_thread`], or under twice [`MIN_ELEMENTWISE_CHUNK`] elements), else as many
+/// of at least that many elements as there are, which [`run_blocks`] hands out in turn,
+/// so that a thread slowed down mid-pass leaves its share to the others.
 pub(crate) fn elementwise_chunks(len: usize) -> Vec<Range<usize>> {
     ranges(len, elementwise_parts(len))
 }
@@ -44,7 +45,10 @@ pub(crate) fn elementwise_chunks(len: usize) -> Vec<Range<usize>> {
 /// How many chunks an element-wise pass over `len` elements is split into (see
 /// [`elementwise_chunks`]).
 pub(crate) fn elementwise_parts(len: usize) -> usize {
-    product_threads().min(len / MIN_ELEMENTWISE_CHUNK).max(1)
+    match product_threads() {
+        1 => 1,
+        _ => (len / MIN_ELEMENTWISE_CHUNK).max(1),
+    }
 }
 
 /// How many row blocks a pass over `rows` rows of `work` multiply-adds in all is split
@@ -95,17 +99,62 @@ pub(crate) fn split_rows<'a, T>(
     out
 }
 
+/// Spins of a thread waiting for the last items of its pass (a few hundred microseconds)
+/// before it yields its core between checks.
+const SPINS_BEFORE_YIELDING: u32 = 1 << 14;
+
 /// Runs `f` on every item, on the pool's threads when there is more than one item
 /// (each item's products then on its own thread), else here.
+///
+/// The items are claimed in order, each by whichever thread of the pool comes for one
+/// first, so that a thread done early takes the next item instead of waiting on a split
+/// made in advance. This thread, out of items, spins until the last one is done: a thread
+/// of the pool that waits on a join falls asleep after a few dozen yields, and waking it
+/// costs tens of microseconds, a few percent of a step that runs a dozen passes.
 pub(crate) fn run_blocks<T: Send>(items: Vec<T>, f: impl Fn(T) + Sync + Send) {
-    if items.len() <= 1 {
+    let len = items.len();
+    let helpers = product_threads().min(len).saturating_sub(1);
+    if helpers == 0 {
         items.into_iter().for_each(f);
-    } else {
-        items
-            .into_par_iter()
-            .with_max_len(1)
-            .for_each(|item| on_one_thread(|| f(item)));
+        return;
     }
+    /// Counts an item done when dropped, also when `f` panics, so that the wait ends
+    /// and the scope passes the panic on.
+    struct Finished<'a>(&'a AtomicUsize);
+    impl Drop for Finished<'_> {
+        fn drop(&mut self) {
+            self.0.fetch_add(1, Ordering::Release);
+        }
+    }
+    let slots: Vec<Mutex<Option<T>>> = items.into_iter().map(|t| Mutex::new(Some(t))).collect();
+    let (next, done) = (AtomicUsize::new(0), AtomicUsize::new(0));
+    let work = || {
+        while let Some(slot) = slots.get(next.fetch_add(1, Ordering::Relaxed)) {
+            let _finished = Finished(&done);
+            let item = slot
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+                .take()
+                .expect("each item is claimed once");
+            on_one_thread(|| f(item));
+        }
+    };
+    rayon::in_place_scope(|s| {
+        for _ in 0..helpers {
+            s.spawn(|_| work());
+        }
+        work();
+        // Spins, then, should the wait last (more threads than cores), lets others run.
+        let mut spins = 0u32;
+        while done.load(Ordering::Acquire) < len {
+            if spins < SPINS_BEFORE_YIELDING {
+                spins += 1;
+                std::hint::spin_loop();
+            } else {
+                std::thread::yield_now();
+            }
+        }
+    });
 }
 
 /// Runs `f` on one of the pool's threads (here, if this is one, or if the passes run
@@ -190,6 +239,33 @@ mod tests {
         assert_eq!(threads, 3, "every thread of the pool ran blocks");
         let caught = pool.install(|| {
             std::panic::catch_unwind(|| on_pool(|| -> usize { panic!("inside the step") }))
+        });
+        assert!(caught.is_err(), "the panic reaches the caller");
+    }
+
+    /// On a pool of three threads, every item is run exactly once, whichever thread
+    /// claims it, and an item that panics ends the pass and reaches the caller instead of
+    /// leaving this thread spinning for it.
+    #[test]
+    fn run_blocks_runs_each_item_once_and_lets_a_panic_through() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap();
+        let runs: Vec<AtomicUsize> = (0..100).map(|_| AtomicUsize::new(0)).collect();
+        pool.install(|| {
+            run_blocks((0..runs.len()).collect(), |i: usize| {
+                runs[i].fetch_add(1, Ordering::Relaxed);
+            })
+        });
+        assert!(runs.iter().all(|r| r.load(Ordering::Relaxed) == 1));
+        let caught = pool.install(|| {
+            std::panic::catch_unwind(|| {
+                run_blocks((0..8).collect(), |i: usize| {
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                    assert!(i != 5, "item {i}");
+                })
+            })
         });
         assert!(caught.is_err(), "the panic reaches the caller");
     }
