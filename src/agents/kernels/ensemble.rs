@@ -638,10 +638,6 @@ impl BackwardPass<'_> {
                 }
             }
         }
-        // The largest blocks first, so that the small ones fill in at the end of the pass.
-        units.sort_by_key(|((_, l), _, (r, _), _, _)| {
-            std::cmp::Reverse(r.len() * self.sizes[l + 1])
-        });
         run_blocks(units, |(at, g, block, db, dw)| {
             self.param_grads(at, g, block, db, dw)
         });

@@ -17,8 +17,8 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-/// Fewest elements of one chunk of an element-wise pass (128 KB of `f32`, some
-/// microseconds): below it, handing a chunk to another thread costs more than it saves.
+/// Fewest elements an element-wise pass hands to one thread: below it, waking a second
+/// thread costs more than the pass.
 const MIN_ELEMENTWISE_CHUNK: usize = 1 << 15;
 
 /// Fewest rows of a product given to one block: a block of fewer rows than gemm's
@@ -34,10 +34,11 @@ pub(crate) const MIN_SPLIT_COLS: usize = 2;
 /// waking a second thread costs more than it saves.
 pub(crate) const MIN_BLOCK_WORK: usize = 1 << 19;
 
-/// The chunks an element-wise pass over `len` elements is split into here: one (inside
-/// [`on_one_thread`], or under twice [`MIN_ELEMENTWISE_CHUNK`] elements), else as many
-/// of at least that many elements as there are, which [`run_blocks`] hands out in turn,
-/// so that a thread slowed down mid-pass leaves its share to the others.
+/// The chunks an element-wise pass over `len` elements is split into here: one per
+/// thread of the pool (one inside [`on_one_thread`]), none under
+/// [`MIN_ELEMENTWISE_CHUNK`] elements. (Finer chunks claimed in turn measured slower,
+/// likely because a stretch of a gradient is then stepped by another thread than the one
+/// that wrote it.)
 pub(crate) fn elementwise_chunks(len: usize) -> Vec<Range<usize>> {
     ranges(len, elementwise_parts(len))
 }
@@ -45,10 +46,7 @@ pub(crate) fn elementwise_chunks(len: usize) -> Vec<Range<usize>> {
 /// How many chunks an element-wise pass over `len` elements is split into (see
 /// [`elementwise_chunks`]).
 pub(crate) fn elementwise_parts(len: usize) -> usize {
-    match product_threads() {
-        1 => 1,
-        _ => (len / MIN_ELEMENTWISE_CHUNK).max(1),
-    }
+    product_threads().min(len / MIN_ELEMENTWISE_CHUNK).max(1)
 }
 
 /// How many row blocks a pass over `rows` rows of `work` multiply-adds in all is split
