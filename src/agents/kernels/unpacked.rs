@@ -47,6 +47,12 @@ const ROWS: usize = 6;
 /// `A` still to be read, and their own time hides the misses.
 const PREFETCH_BUDGET: usize = 512 * 1024;
 
+/// Fewest strips of `ROWS` rows in a product that prefetches: each strip then has at
+/// most one line to fetch per step of the reduction (a panel's rows have at most
+/// `VECTORS` lines), and a product of one or two strips (the policy acting on one
+/// observation) keeps its loads for its own operands.
+const MIN_PREFETCH_STRIPS: usize = VECTORS;
+
 /// Fewest output columns worth the tile: a narrower product would leave most of its
 /// vector lanes idle, and `gemm` has kernels for it.
 pub(crate) const MIN_COLS: usize = LANES;
@@ -87,8 +93,9 @@ pub(crate) unsafe fn product(
     accumulate: bool,
 ) {
     debug_assert!(available());
-    let prefetch = (m * k + 2 * k * COLS) * std::mem::size_of::<f32>() <= PREFETCH_BUDGET;
     let strips = m.div_ceil(ROWS);
+    let prefetch = strips >= MIN_PREFETCH_STRIPS
+        && (m * k + 2 * k * COLS) * std::mem::size_of::<f32>() <= PREFETCH_BUDGET;
     let mut j = 0;
     while j < n {
         let cols = COLS.min(n - j);
@@ -123,12 +130,12 @@ pub(crate) unsafe fn product(
             // inside the m x n product, so every element it touches is one the caller
             // vouches for; the CPU has AVX-512F.
             match rows {
-                6 => t.rows::<6>(cols),
-                5 => t.rows::<5>(cols),
-                4 => t.rows::<4>(cols),
-                3 => t.rows::<3>(cols),
-                2 => t.rows::<2>(cols),
-                _ => t.rows::<1>(cols),
+                6 => t.rows::<6>(cols, prefetch),
+                5 => t.rows::<5>(cols, prefetch),
+                4 => t.rows::<4>(cols, prefetch),
+                3 => t.rows::<3>(cols, prefetch),
+                2 => t.rows::<2>(cols, prefetch),
+                _ => t.rows::<1>(cols, prefetch),
             }
             i += rows;
         }
@@ -162,29 +169,34 @@ struct Tile {
 
 #[cfg(target_arch = "x86_64")]
 impl Tile {
-    /// The tile's `R` rows and `cols` columns, in as many vectors as `cols` needs.
+    /// The tile's `R` rows and `cols` columns, in as many vectors as `cols` needs,
+    /// prefetching its share of the next panel where `prefetch`.
     ///
     /// # Safety
     /// As [`product`]'s, for this tile's rows and columns.
-    unsafe fn rows<const R: usize>(&self, cols: usize) {
+    unsafe fn rows<const R: usize>(&self, cols: usize, prefetch: bool) {
         // SAFETY: as the caller's.
         unsafe {
-            match cols.div_ceil(LANES) {
-                4 => self.run::<R, 4>(cols),
-                3 => self.run::<R, 3>(cols),
-                2 => self.run::<R, 2>(cols),
-                _ => self.run::<R, 1>(cols),
+            match (cols.div_ceil(LANES), prefetch) {
+                (4, false) => self.run::<R, 4, false>(cols),
+                (3, false) => self.run::<R, 3, false>(cols),
+                (2, false) => self.run::<R, 2, false>(cols),
+                (_, false) => self.run::<R, 1, false>(cols),
+                (4, true) => self.run::<R, 4, true>(cols),
+                (3, true) => self.run::<R, 3, true>(cols),
+                (2, true) => self.run::<R, 2, true>(cols),
+                (_, true) => self.run::<R, 1, true>(cols),
             }
         }
     }
 
     /// The tile's `R` rows and `cols` columns (`V` vectors, the last masked to what is
-    /// left of `cols`).
+    /// left of `cols`), with its share of the next panel prefetched where `P`.
     ///
     /// # Safety
     /// As [`product`]'s, for this tile's rows and columns.
     #[target_feature(enable = "avx512f")]
-    unsafe fn run<const R: usize, const V: usize>(&self, cols: usize) {
+    unsafe fn run<const R: usize, const V: usize, const P: bool>(&self, cols: usize) {
         debug_assert!(cols > (V - 1) * LANES && cols <= V * LANES);
         // Lanes of the last vector inside the tile; masked lanes are neither read nor
         // written (AVX-512 masked loads and stores suppress their faults).
@@ -193,16 +205,25 @@ impl Tile {
         let mask = |v: usize| if v + 1 == V { last } else { !0 };
         let (a_rs, a_cs) = self.a_strides;
         let mut acc = [[_mm512_setzero_ps(); V]; R];
-        // The share spread evenly over the reduction: `count` lines in `k` steps.
-        let (mut line, count, mut owed) = (self.next.lines.start, self.next.lines.len(), 0);
+        // The share spread evenly over the reduction, `count <= k` lines in `k` steps,
+        // from the line of row `r`, vector `v` on.
+        let (next, count) = (&self.next, self.next.lines.len());
+        let vectors = next.vectors.max(1);
+        let (mut r, mut v) = (next.lines.start / vectors, next.lines.start % vectors);
+        let mut owed = 0;
         for kk in 0..self.k {
-            owed += count;
-            while owed >= self.k {
-                let (r, v) = (line / self.next.vectors, line % self.next.vectors);
-                let at = self.next.b.wrapping_add(r * self.b_rs + v * LANES);
-                // A hint only: it reads nothing and cannot fault.
-                _mm_prefetch::<_MM_HINT_T1>(at.cast());
-                (line, owed) = (line + 1, owed - self.k);
+            if P {
+                owed += count;
+                if owed >= self.k {
+                    let at = next.b.wrapping_add(r * self.b_rs + v * LANES);
+                    // A hint only: it reads nothing and cannot fault.
+                    _mm_prefetch::<_MM_HINT_T1>(at.cast());
+                    owed -= self.k;
+                    v += 1;
+                    if v == vectors {
+                        (r, v) = (r + 1, 0);
+                    }
+                }
             }
             let row = self.b.add(kk * self.b_rs);
             let b: [__m512; V] =
