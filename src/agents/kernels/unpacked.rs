@@ -5,7 +5,9 @@
 //! about 0.02 ms of a 128-row block's 0.29 (gemm 0.19, Zen 5). Here the
 //! register tile is `ROWS` rows of the output by up to [`COLS`] columns: for each `k` it
 //! loads the tile's columns of row `k` of `B` (contiguous, row-major) and multiplies
-//! them by `A[i, k]`, broadcast. No copy is made, so blocks share `B` in the cache.
+//! them by `A[i, k]`, broadcast. No copy is made, so blocks share `B` in the cache. A
+//! product of a short block (two threads' halves of a batch) prefetches the next panel of
+//! `B` while it computes this one ([`PREFETCH_BUDGET`]).
 //!
 //! Each output element is summed the way a sequential loop sums it:
 //!
